@@ -16,6 +16,7 @@ from ._analytic import (
 )
 from ._neural_adapter import DisentangledDomainAdapter
 from ._pipeline import IncrementalPipeline, make_incremental_pipeline
+from ._session import SessionAligner
 from ._spatial import SpatialQuantizer
 from ._teacher import TaskSpecialistTeacher
 
@@ -31,6 +32,7 @@ __all__ = [
     "IncrementalPipeline",
     "MomentAligner",
     "SLAMClassifier",
+    "SessionAligner",
     "SpatialQuantizer",
     "TaskSpecialistTeacher",
     "UACILClassifier",

@@ -21,6 +21,7 @@ from ._analytic import (
 )
 from ._pipeline import IncrementalPipeline
 from ._rls import RLSState
+from ._session import SessionAligner
 from ._spatial import SpatialQuantizer
 from ._teacher import TaskSpecialistTeacher
 
@@ -37,6 +38,7 @@ _TRUSTED_CLASSES = (
     TaskSpecialistTeacher,
     MomentAligner,
     AnalyticDomainAdapter,
+    SessionAligner,
     SpatialQuantizer,
     IncrementalPipeline,
     RLSState,
@@ -51,7 +53,7 @@ def trusted_types():
 
     They are exactly the package's own types that ``skops.io.get_untrusted_types``
     reports for its numpy estimators (the analytic classifiers and their state
-    record ``RLSState``, the teacher, the alignment transformers, the spatial
+    record ``RLSState``, the teacher, the alignment transformers (training- and test-time), the spatial
     quantizer and the incremental pipeline). Trusting them means trusting the file
     to hold this package's estimators; review ``get_untrusted_types`` of a file
     from elsewhere before loading it.

@@ -31,6 +31,7 @@ from sklearn_acil import (
     HACILClassifier,
     MomentAligner,
     SLAMClassifier,
+    SessionAligner,
     SpatialQuantizer,
     TaskSpecialistTeacher,
     UACILClassifier,
@@ -174,6 +175,26 @@ def test_neural_adapter_output_and_feature_name_checks(check):
     check("DisentangledDomainAdapter", DisentangledDomainAdapter(**DDA_SMALL))
 
 
+# --- SessionAligner (test-time alignment) -------------------------------------
+
+# Its expected failures (session modes are not row-wise; causal is order-dependent)
+# are declared by the estimator, with their reasons, for the conformance run too.
+@parametrize_with_checks(
+    [SessionAligner(), SessionAligner(mode="causal")],
+    expected_failed_checks=lambda est: est._expected_failed_checks(),
+)
+def test_sklearn_compatible_session_aligner(estimator, check):
+    check(estimator)
+
+
+@pytest.mark.parametrize("check", TRANSFORMER_OUTPUT_CHECKS, ids=_check_name)
+@pytest.mark.parametrize(
+    "estimator", [SessionAligner(), SessionAligner(mode="causal")], ids=repr
+)
+def test_session_aligner_output_and_feature_name_checks(estimator, check):
+    check(type(estimator).__name__, clone(estimator))
+
+
 # --- IncrementalPipeline ------------------------------------------------------
 
 # The same two checks scikit-learn declares as expected failures for its own
@@ -198,8 +219,18 @@ PIPELINE_XFAIL = {
             AnalyticDomainAdapter(), Normalizer(), SGDClassifier(random_state=0)
         ),
         make_incremental_pipeline(MomentAligner(), StandardScaler()),
+        make_incremental_pipeline(SessionAligner(), SGDClassifier(random_state=0)),
     ],
-    expected_failed_checks=lambda est: PIPELINE_XFAIL,
+    expected_failed_checks=lambda est: (
+        {
+            **PIPELINE_XFAIL,
+            "check_methods_subset_invariance": est[0]._expected_failed_checks()[
+                "check_methods_subset_invariance"
+            ],
+        }
+        if isinstance(est[0], SessionAligner)
+        else PIPELINE_XFAIL
+    ),
 )
 def test_sklearn_compatible_pipeline(estimator, check):
     check(estimator)

@@ -17,6 +17,7 @@ from sklearn_acil import (
     GMMACILClassifier,
     HACILClassifier,
     MomentAligner,
+    SessionAligner,
     SLAMClassifier,
     TaskSpecialistTeacher,
     UACILClassifier,
@@ -99,6 +100,7 @@ NUMPY_CASES = {
     "TaskSpecialistTeacher": _fit_once_case(TaskSpecialistTeacher),
     "MomentAligner": _aligner_case(lambda: MomentAligner(inference="batch")),
     "AnalyticDomainAdapter": _aligner_case(lambda: AnalyticDomainAdapter(inference="batch")),
+    "SessionAligner": _aligner_case(lambda: SessionAligner(mode="causal")),
     "SpatialQuantizer": _fit_once_case(
         lambda: SpatialQuantizer(method="kmeans", n_places=5, random_state=0), slice(0, 2)
     ),

@@ -1,0 +1,443 @@
+"""Test-time session alignment: map each test session onto the moments of all training rows.
+
+Training rows pass unchanged; the aligner only accumulates their exact mean and
+population variance (Chan's merge, O(D) memory). At inference a session, in time
+order, is standardised with its own moments (``mode="session"``) or with the
+moments of its rows so far (``mode="causal"``) and rescaled to the reference, in
+the form of Eq. 1-2. The maths lives in the module-level functions, on arrays.
+"""
+
+from numbers import Integral, Real
+
+import numpy as np
+from sklearn.base import BaseEstimator, OneToOneFeatureMixin, TransformerMixin, _fit_context
+from sklearn.utils._param_validation import Interval, StrOptions
+from sklearn.utils._set_output import _wrap_data_with_container
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+from ._alignment import _moment_align, _source_moments
+from ._utils import rollback_on_error
+
+__all__ = ["SessionAligner", "OnlineSession"]
+
+
+def _merge_moments(count, mean, var, X):
+    """Moments of the rows seen so far merged with those of ``X`` (Chan et al.).
+
+    With ``n_a, mu_a, M2_a = n_a var_a`` for the rows seen and ``n_b, mu_b, M2_b``
+    for ``X`` (two-pass), ``n = n_a + n_b``, ``delta = mu_b - mu_a``,
+    ``mu = mu_a + delta n_b / n`` and ``M2 = M2_a + M2_b + delta**2 n_a n_b / n``;
+    the population variance (ddof=0) is ``M2 / n``. Exact for any split of the
+    rows into calls, without keeping any row. ``count == 0`` means nothing seen.
+    """
+    n_new = X.shape[0]
+    new_mean = X.mean(axis=0)
+    new_m2 = X.var(axis=0) * n_new
+    if count == 0:
+        return n_new, new_mean, new_m2 / n_new
+    total = count + n_new
+    delta = new_mean - mean
+    merged_mean = mean + delta * (n_new / total)
+    merged_m2 = var * count + new_m2 + delta**2 * (count * n_new / total)
+    return total, merged_mean, merged_m2 / total
+
+
+def _running_moments(X, count=0, mean=None, m2=None):
+    """Cumulative mean and population variance after each row of ``X``.
+
+    Row ``i`` of the outputs holds the moments of the ``count`` rows seen before
+    ``X`` (summarised by ``mean`` and ``m2``, the sum of squared deviations) and
+    rows ``0..i`` of ``X``. Within ``X`` the prefix sums are taken about the
+    chunk's mean (a shift that leaves the moments unchanged and keeps the
+    subtraction ``S2 - S1**2 / k`` well conditioned); each prefix is then merged
+    with the earlier rows by Chan's formula, row by row in one vectorised step.
+
+    Returns ``counts`` (n_rows, 1), ``means`` and ``variances`` (n_rows,
+    n_features), and the state after the last row: ``(count, mean, m2)``.
+    """
+    n_rows = X.shape[0]
+    local_counts = np.arange(1, n_rows + 1, dtype=np.float64)[:, None]
+    pivot = X.mean(axis=0)
+    shifted = X - pivot
+    sums = np.cumsum(shifted, axis=0)
+    local_means = pivot + sums / local_counts
+    local_m2 = np.maximum(np.cumsum(shifted**2, axis=0) - sums**2 / local_counts, 0.0)
+    if count == 0:
+        counts, means, m2s = local_counts, local_means, local_m2
+    else:
+        counts = count + local_counts
+        delta = local_means - mean
+        means = mean + delta * (local_counts / counts)
+        m2s = m2 + local_m2 + delta**2 * (count * local_counts / counts)
+    state = (int(counts[-1, 0]), means[-1].copy(), m2s[-1].copy())
+    return counts, means, m2s / counts, state
+
+
+def _causal_align(X, reference_mean, reference_var, eps, warm_up, state=(0, None, None)):
+    """Align each row with the moments of the session's rows up to it (Eq. 1-2 form).
+
+    Row ``i`` (``i`` counted from the start of the session, including the
+    ``state[0]`` rows seen in earlier chunks) is standardised with the mean and
+    population variance of rows ``0..i`` and rescaled to the reference. Rows
+    with ``i + 1 < warm_up`` pass unchanged: their moments come from fewer than
+    ``warm_up`` rows (one row has variance 0). Returns the rows and the state
+    after them.
+    """
+    counts, means, variances, new_state = _running_moments(X, *state)
+    aligned = _moment_align(X, means, variances + eps, reference_mean, reference_var, eps)
+    warming = counts[:, 0] < warm_up
+    aligned[warming] = X[warming]
+    return aligned, new_state
+
+
+class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
+    """Test-time alignment of each session to the moments of all training rows.
+
+    Training (``partial_fit``) accumulates the exact mean and population variance
+    (ddof=0) of every training row, merged call by call (Chan's formulas, O(D)
+    memory, no row kept); the training output is the rows unchanged.
+    ``transform(X)`` treats ``X`` as one session in time order and maps it onto
+    that reference, in the form of Eq. 1-2::
+
+        x_out = (x - mu_s) / sqrt(var_s + eps) * sqrt(var_ + eps) + mean_
+
+    where ``mu_s, var_s`` are, with ``mode="session"``, the moments of all rows
+    of ``X`` and, with ``mode="causal"``, those of rows ``0..i`` for row ``i``
+    (cumulative, ddof=0). Place it before the projection in an
+    :class:`IncrementalPipeline`; call ``predict`` once per test session.
+
+    Parameters
+    ----------
+    mode : {"session", "causal"}, default="session"
+        Which moments standardise a session at inference: all of its rows
+        (the session is available as a whole), or the rows up to each one (a
+        robot aligning frame by frame; see :meth:`new_session`).
+    eps : float, default=1e-5
+        Stabilising constant added once to each variance, as Eq. 1-2 write it.
+    warm_up : int, default=10
+        ``mode="causal"`` only: rows ``0..warm_up - 2`` of a session pass
+        unchanged (as without alignment), and row ``i`` is aligned once
+        ``i + 1 >= warm_up`` rows are seen. The moments of a few rows are too
+        noisy to standardise with (one row has variance 0, which would scale
+        by ``1 / sqrt(eps)``); passing the first rows unchanged needs no
+        look-ahead, so each frame still gets its output at once. ``1`` aligns
+        every row.
+
+    Attributes
+    ----------
+    mean_ : ndarray of shape (n_features,)
+        Mean of all training rows seen (float64).
+    var_ : ndarray of shape (n_features,)
+        Population variance (ddof=0) of all training rows seen, without ``eps``
+        (float64).
+    n_samples_seen_ : int
+        Number of training rows seen.
+    n_features_in_ : int
+        Number of features seen during the first call.
+    feature_names_in_ : ndarray of shape (n_features_in_,)
+        Names of features seen during the first call, when they are all strings.
+
+    See Also
+    --------
+    MomentAligner : Training-time moment matching to task 1 (the paper's §V).
+    OnlineSession : The frame-by-frame form of ``mode="causal"``.
+    sklearn.preprocessing.StandardScaler : Same running moments, row-wise output.
+    sklearn.preprocessing.TargetEncoder : Another transformer whose training
+        output differs from ``transform``.
+
+    Notes
+    -----
+    ``transform`` is not row-wise: a row's output depends on the other rows of
+    its session (``"session"``) or on those before it (``"causal"``). So give
+    it one session at a time, in time order; never several sessions in one call.
+
+    To evaluate one fitted pipeline without alignment, with session and with
+    causal alignment, without changing it, build evaluation pipelines that
+    share every fitted step but the aligner. ``Pipeline.set_params`` with a step
+    name replaces the step in a new ``steps`` list, so on a shallow copy it
+    leaves the original pipeline as it was::
+
+        import copy
+        name = "sessionaligner"
+        fitted = pipe.named_steps[name]
+        no_alignment = copy.copy(pipe).set_params(**{name: "passthrough"})
+        causal = copy.copy(pipe).set_params(
+            **{name: copy.copy(fitted).set_params(mode="causal")}
+        )
+
+    ``transform`` never changes the aligner, so the copies may share its
+    fitted arrays. Training output and inference output differ by design, as in
+    :class:`~sklearn.preprocessing.TargetEncoder`; with ``mode="session"`` the
+    training rows as one session map to themselves, so ``fit(X).transform(X)``
+    equals ``fit_transform(X)`` up to rounding.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_acil import SessionAligner
+    >>> rng = np.random.default_rng(0)
+    >>> train = rng.normal(0.0, 1.0, size=(500, 3))
+    >>> session = 2.0 * rng.normal(0.0, 1.0, size=(200, 3)) + 5.0
+    >>> aligner = SessionAligner().fit(train)
+    >>> np.allclose(aligner.fit_transform(train), train)
+    True
+    >>> aligned = aligner.transform(session)
+    >>> np.allclose(aligned.mean(axis=0), aligner.mean_)
+    True
+    >>> online = aligner.set_params(mode="causal").new_session()
+    >>> frames = np.vstack([online.transform(session[i : i + 1]) for i in range(200)])
+    >>> np.allclose(frames, aligner.transform(session))
+    True
+    """
+
+    _parameter_constraints: dict = {
+        "mode": [StrOptions({"session", "causal"})],
+        "eps": [Interval(Real, 0, None, closed="neither")],
+        "warm_up": [Interval(Integral, 1, None, closed="left")],
+    }
+
+    # Read by IncrementalPipeline: the training output is the rows unchanged,
+    # so what later steps learned stays valid while the reference keeps growing.
+    _stream_safe = True
+
+    def __init__(self, mode="session", eps=1e-5, warm_up=10):
+        self.mode = mode
+        self.eps = eps
+        self.warm_up = warm_up
+
+    def _partial_fit(self, X, reset):
+        # Validation sets n_features_in_ / feature_names_in_ before it can fail;
+        # restoring the attribute dict keeps a failed call free of side effects.
+        with rollback_on_error(self):
+            if reset:
+                for attribute in [name for name in vars(self) if name.endswith("_")]:
+                    delattr(self, attribute)
+            first_call = not hasattr(self, "n_samples_seen_")
+            X = validate_data(self, X, reset=first_call, dtype=[np.float64, np.float32])
+            if first_call:
+                moments = _merge_moments(0, None, None, X.astype(np.float64, copy=False))
+            else:
+                moments = _merge_moments(
+                    self.n_samples_seen_, self.mean_, self.var_, X.astype(np.float64, copy=False)
+                )
+        self.n_samples_seen_, self.mean_, self.var_ = moments
+        return X
+
+    @_fit_context(prefer_skip_nested_validation=True)
+    def partial_fit(self, X, y=None):
+        """Add the rows of one call to the reference moments.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            Training rows.
+        y : None
+            Ignored.
+
+        Returns
+        -------
+        self : object
+            The aligner.
+        """
+        self._partial_fit(X, reset=False)
+        return self
+
+    @_fit_context(prefer_skip_nested_validation=True)
+    def partial_fit_transform(self, X, y=None):
+        """Add the rows to the reference moments and return them unchanged.
+
+        This is the training output of the aligner in an
+        :class:`IncrementalPipeline`.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            Training rows.
+        y : None
+            Ignored.
+
+        Returns
+        -------
+        X_out : ndarray of shape (n_samples, n_features)
+            A copy of the rows, in the input's float dtype.
+        """
+        X_out = self._partial_fit(X, reset=False).copy()
+        return _wrap_data_with_container("transform", X_out, X, self)
+
+    @_fit_context(prefer_skip_nested_validation=True)
+    def fit(self, X, y=None):
+        """Drop the reference moments and compute them from ``X``.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            Training rows.
+        y : None
+            Ignored.
+
+        Returns
+        -------
+        self : object
+            The aligner.
+        """
+        self._partial_fit(X, reset=True)
+        return self
+
+    @_fit_context(prefer_skip_nested_validation=True)
+    def fit_transform(self, X, y=None):
+        """Drop the reference moments, compute them from ``X``, return ``X`` unchanged.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            Training rows.
+        y : None
+            Ignored.
+
+        Returns
+        -------
+        X_out : ndarray of shape (n_samples, n_features)
+            A copy of the rows, in the input's float dtype.
+        """
+        return self._partial_fit(X, reset=True).copy()
+
+    def transform(self, X):
+        """Map one session, rows in time order, onto the reference moments.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            The rows of one session, in time order.
+
+        Returns
+        -------
+        X_out : ndarray of shape (n_samples, n_features)
+            The aligned rows, in the input's float dtype.
+        """
+        check_is_fitted(self)
+        X = validate_data(self, X, reset=False, dtype=[np.float64, np.float32])
+        X64 = X.astype(np.float64, copy=False)
+        if self.mode == "session":
+            source_mean, source_var = _source_moments(X64, self.eps)
+            aligned = _moment_align(X64, source_mean, source_var, self.mean_, self.var_, self.eps)
+        else:
+            aligned, _ = _causal_align(X64, self.mean_, self.var_, self.eps, self.warm_up)
+        return aligned.astype(X.dtype, copy=False)
+
+    def new_session(self):
+        """Start aligning a session frame by frame (``mode="causal"`` online).
+
+        Returns
+        -------
+        session : OnlineSession
+            A helper whose ``transform(frames)`` keeps the session's running
+            moments across calls, against the reference moments as they are now.
+        """
+        check_is_fitted(self)
+        return OnlineSession(self)
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.transformer_tags.preserves_dtype = ["float64", "float32"]
+        return tags
+
+    def _expected_failed_checks(self):
+        """scikit-learn common checks this aligner fails by design, ``{check: reason}``.
+
+        Read by ``tests/test_common.py`` and ``python -m benchmarks conformance``.
+        """
+        expected = {
+            "check_methods_subset_invariance": (
+                "transform treats its rows as one session: mode='session' "
+                "standardises them with their own moments and mode='causal' with "
+                "the moments of the rows up to each one, so a row's output "
+                "depends on the other rows (by design)"
+            )
+        }
+        if self.mode == "causal":
+            order = (
+                "mode='causal' aligns row i with the moments of rows 0..i, so the "
+                "rows' order changes the output (the session's time order is the input)"
+            )
+            training_output = (
+                "the training output is the rows unchanged, while mode='causal' "
+                "aligns each row with the moments of the rows up to it, which differ "
+                "from the reference moments; mode='session' maps the training rows "
+                "to themselves"
+            )
+            expected.update(
+                check_methods_sample_order_invariance=order,
+                check_transformer_general=training_output,
+                check_transformer_data_not_an_array=training_output,
+            )
+        return expected
+
+
+class OnlineSession:
+    """Frame-by-frame causal alignment of one session, from :meth:`SessionAligner.new_session`.
+
+    Keeps the count, mean and sum of squared deviations of the session's frames
+    so far (O(D) memory, no frame kept). ``transform(frames)`` aligns the new
+    frames with the moments of every frame up to each one and returns them at
+    once: the concatenated outputs equal ``SessionAligner(mode="causal")``'s
+    ``transform`` of the concatenated frames, whatever the chunk sizes, warm-up
+    included. It uses the aligner's reference moments, ``eps`` and ``warm_up``
+    as they are when the session starts; a later ``partial_fit`` of the aligner
+    does not change a session under way.
+
+    Parameters
+    ----------
+    aligner : SessionAligner
+        A fitted aligner.
+
+    Attributes
+    ----------
+    n_frames_seen_ : int
+        Number of frames of the session aligned so far.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_acil import SessionAligner
+    >>> rng = np.random.default_rng(0)
+    >>> aligner = SessionAligner().fit(rng.normal(size=(100, 2)))
+    >>> online = aligner.new_session()
+    >>> online.transform(rng.normal(size=(4, 2))).shape
+    (4, 2)
+    >>> online.n_frames_seen_
+    4
+    """
+
+    def __init__(self, aligner):
+        check_is_fitted(aligner)
+        self.aligner = aligner
+        # The aligner replaces its arrays on each call, never edits them in
+        # place, so holding them fixes the reference for this session.
+        self._reference = (aligner.mean_, aligner.var_, aligner.eps, aligner.warm_up)
+        self._state = (0, None, None)
+
+    @property
+    def n_frames_seen_(self):
+        return self._state[0]
+
+    def transform(self, frames):
+        """Align the session's next frames, in time order.
+
+        Parameters
+        ----------
+        frames : array-like of shape (n_frames, n_features)
+            The next frames of the session (one or more).
+
+        Returns
+        -------
+        frames_out : ndarray of shape (n_frames, n_features)
+            The aligned frames, in the input's float dtype.
+        """
+        X = validate_data(self.aligner, frames, reset=False, dtype=[np.float64, np.float32])
+        reference_mean, reference_var, eps, warm_up = self._reference
+        aligned, self._state = _causal_align(
+            X.astype(np.float64, copy=False), reference_mean, reference_var, eps, warm_up, self._state
+        )
+        return _wrap_data_with_container(
+            "transform", aligned.astype(X.dtype, copy=False), frames, self.aligner
+        )

@@ -95,6 +95,11 @@ class _SessionAlignerMixin(OneToOneFeatureMixin, TransformerMixin, BaseEstimator
         "inference": [StrOptions({"identity", "batch"})],
     }
 
+    # Read by IncrementalPipeline: a later call's training output is aligned to
+    # the task-1 reference, which never moves, so the steps after it may keep
+    # learning from it.
+    _stream_safe = True
+
     def _reset(self):
         for attribute in [name for name in vars(self) if name.endswith("_")]:
             delattr(self, attribute)

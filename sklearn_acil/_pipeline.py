@@ -6,7 +6,12 @@ pipeline adds ``fit_resample``: a new verb, its own metadata routes, and the
 ordinary ``fit`` / ``predict`` / ``score`` left as they are.
 """
 
-from sklearn.base import _fit_context
+import copy
+import dataclasses
+from contextlib import contextmanager
+
+import numpy as np
+from sklearn.base import BaseEstimator, _fit_context
 from sklearn.pipeline import Pipeline, _final_estimator_has, _name_estimators
 from sklearn.utils import Bunch
 from sklearn.utils.metadata_routing import (
@@ -36,6 +41,95 @@ def _is_fitted(estimator):
     return any(name.endswith("_") and not name.startswith("__") for name in vars(estimator))
 
 
+def _is_stream_safe(step):
+    """Whether a step declares that it may keep learning in a stream.
+
+    A step is stream-safe when its training output for a later call is defined
+    against a reference it keeps (the project's aligners: task 1, or all training
+    rows for ``SessionAligner``), so that what the later steps learned from its
+    earlier output stays consistent. It declares so with the class attribute
+    ``_stream_safe = True``.
+    """
+    return getattr(step, "_stream_safe", False) is True
+
+
+def _can_update(step):
+    return hasattr(step, "partial_fit_transform") or hasattr(step, "partial_fit")
+
+
+def _same_state(value, saved, depth=0):
+    """Whether ``value`` still equals ``saved``, its deep copy from before the call.
+
+    Arrays by dtype, shape and content; lists, tuples, dicts, estimators and
+    dataclasses (the analytic state record) item by item, a few levels deep;
+    anything else by ``==``. When unsure (an object without a meaningful
+    ``==``, or deeper than that), the answer is no.
+    """
+    if isinstance(value, np.ndarray) or isinstance(saved, np.ndarray):
+        return (
+            type(value) is type(saved)
+            and value.dtype == saved.dtype
+            and value.shape == saved.shape
+            and np.array_equal(value, saved, equal_nan=value.dtype.kind in "fc")
+        )
+    if type(value) is not type(saved) or depth > 4:
+        return False
+    if isinstance(value, (list, tuple)):
+        return len(value) == len(saved) and all(
+            _same_state(a, b, depth + 1) for a, b in zip(value, saved)
+        )
+    if isinstance(value, dict):
+        return value.keys() == saved.keys() and all(
+            _same_state(value[key], saved[key], depth + 1) for key in value
+        )
+    if isinstance(value, BaseEstimator) or dataclasses.is_dataclass(value):
+        return _same_state(vars(value), vars(saved), depth + 1)
+    try:
+        return bool(value == saved)
+    except Exception:  # an == that returns an array or refuses the comparison
+        return False
+
+
+@contextmanager
+def _all_or_nothing():
+    """Restore every step the block touched if the block raises.
+
+    The block registers each step with the yielded ``save`` before calling it.
+    A step is saved twice: its attribute dict (the objects themselves) and a
+    deep copy (by the step's own copy protocol, so a skorch net copies its
+    torch modules and optimizer together), because scikit-learn steps may
+    update arrays in place (``SGDClassifier.coef_``). On error each attribute
+    gets its own object back if it still equals the copy, else the copy; so
+    a step that only rebinds its attributes is restored object for object
+    (``joblib.hash`` equal, views included), and the step objects themselves
+    stay the ones every reference points to. A step that cannot be
+    deep-copied is saved by its attribute dict only.
+    """
+    saved = []
+
+    def save(step):
+        try:
+            deep = vars(copy.deepcopy(step))
+        except Exception:  # not deep-copyable: rebinding steps are still restored
+            deep = None
+        saved.append((step, dict(vars(step)), deep))
+
+    try:
+        yield save
+    except BaseException:
+        for step, attributes, deep in reversed(saved):
+            if deep is not None:
+                attributes = {
+                    name: deep[name]
+                    if name in deep and not _same_state(value, deep[name])
+                    else value
+                    for name, value in attributes.items()
+                }
+            vars(step).clear()
+            vars(step).update(attributes)
+        raise
+
+
 def _partial_fit_transform_one(step, X, y, params):
     """Learn one call in an intermediate step and return its output.
 
@@ -56,12 +150,19 @@ def _partial_fit_transform_one(step, X, y, params):
 class IncrementalPipeline(Pipeline):
     """Pipeline with a ``partial_fit`` that streams each call through every step.
 
-    ``partial_fit(X, y, classes=None, **params)`` treats each intermediate step by
-    what it offers: ``partial_fit_transform`` (the alignment transformers, whose
+    ``partial_fit(X, y, classes=None, **params)`` learns each intermediate step
+    on the first call (until the step is fitted) and afterwards only transforms
+    with it, so that its output keeps the meaning the final step's accumulated
+    state was learned on. A step that declares itself stream-safe (the
+    project's aligners: ``MomentAligner``, ``AnalyticDomainAdapter``,
+    ``DisentangledDomainAdapter``, ``SessionAligner``) or that is named in
+    ``update_steps`` keeps learning at every call. A step learns by what it
+    offers: ``partial_fit_transform`` (the alignment transformers, whose
     training output is aligned), else ``partial_fit`` then ``transform``, else
-    ``fit`` on the first call only (until the step is fitted) then ``transform``.
-    The final step gets ``partial_fit``, with ``classes`` when given. Everything
-    else (``fit``, ``predict``, ``score``, ``transform``...) is the ordinary
+    ``fit`` then ``transform``. The final step gets ``partial_fit``, with
+    ``classes`` when given. A call is all-or-nothing: if any step raises, every
+    step is put back as it was before the call. Everything else (``fit``,
+    ``predict``, ``score``, ``transform``...) is the ordinary
     :class:`~sklearn.pipeline.Pipeline`.
 
     Parameters
@@ -77,6 +178,14 @@ class IncrementalPipeline(Pipeline):
         Passed to :class:`~sklearn.pipeline.Pipeline` (used by ``fit`` only).
     verbose : bool, default=False
         Passed to :class:`~sklearn.pipeline.Pipeline`.
+    update_steps : list of str, default=None
+        Names of intermediate steps that ``partial_fit`` keeps updating at every
+        call (by their ``partial_fit``), although they are not stream-safe, e.g.
+        a :class:`~sklearn.preprocessing.StandardScaler`. This breaks exactness:
+        the final step's state from earlier calls was learned on the step's
+        earlier output, which no longer matches what it outputs now, so the
+        result is no longer the joint solution on any fixed representation.
+        ``None`` (default): only stream-safe steps keep learning.
 
     Attributes
     ----------
@@ -96,11 +205,26 @@ class IncrementalPipeline(Pipeline):
 
     Notes
     -----
+    Why steps are frozen: the analytic classifiers accumulate exact statistics
+    of every call's features. A step updated later (a ``StandardScaler`` whose
+    mean and scale move with each task) changes what "the same feature" means
+    between calls, and the accumulated statistics stop describing any single
+    representation. A step is stream-safe if its class sets
+    ``_stream_safe = True``: its later training output is defined against a
+    reference it keeps, so the earlier output stays valid.
+
+    A call that raises in any step (bad input, a bad ``sample_weight`` for the
+    final step...) leaves every step as it was before the call. The steps a call
+    reaches are deep-copied before they learn (the price of scikit-learn steps
+    that update arrays in place), and put back from the copies on error.
+
     Per-call parameters reach the steps as for ``Pipeline.fit``: without metadata
     routing as ``step__param`` (given to whichever learning method the step gets),
     and with ``sklearn.set_config(enable_metadata_routing=True)`` through each
     step's requests (``set_partial_fit_request``, ``set_fit_request`` for a
     fit-once step, ``set_transform_request``), resolved by ``process_routing``.
+    A frozen step only transforms, so after its first call it receives only its
+    ``transform`` parameters.
 
     Examples
     --------
@@ -118,7 +242,31 @@ class IncrementalPipeline(Pipeline):
     ...     pipe = pipe.partial_fit(X, y, classes=np.arange(6))
     >>> pipe.predict(X).shape
     (50,)
+
+    A ``StandardScaler`` is fitted on the first call only, unless opted in:
+
+    >>> from sklearn.preprocessing import StandardScaler
+    >>> pipe = make_incremental_pipeline(StandardScaler(), SGDClassifier(random_state=0))
+    >>> pipe = pipe.partial_fit(X, y, classes=np.arange(6)).partial_fit(X + 5, y)
+    >>> int(pipe[0].n_samples_seen_)
+    50
+    >>> pipe = pipe.set_params(update_steps=["standardscaler"]).partial_fit(X + 5, y)
+    >>> int(pipe[0].n_samples_seen_)
+    100
     """
+
+    _parameter_constraints: dict = {
+        **Pipeline._parameter_constraints,
+        "update_steps": [list, tuple, None],
+    }
+
+    def __init__(
+        self, steps, *, transform_input=None, memory=None, verbose=False, update_steps=None
+    ):
+        super().__init__(
+            steps, transform_input=transform_input, memory=memory, verbose=verbose
+        )
+        self.update_steps = update_steps
 
     @available_if(_final_estimator_has("partial_fit"))
     @_fit_context(
@@ -150,16 +298,47 @@ class IncrementalPipeline(Pipeline):
         routed_params = self._check_partial_fit_params(params)
         self.steps = list(self.steps)
         self._validate_steps()
-        Xt = X
-        for _, name, step in self._iter(with_final=False, filter_passthrough=True):
-            Xt = _partial_fit_transform_one(step, Xt, y, routed_params[name])
-        final_name, final_step = self.steps[-1]
-        if final_step is not None and final_step != "passthrough":
-            final_params = dict(routed_params[final_name].partial_fit)
-            if classes is not None:
-                final_params["classes"] = classes
-            final_step.partial_fit(Xt, y, **final_params)
+        updated = self._check_update_steps()
+        with _all_or_nothing() as save:
+            Xt = X
+            for _, name, step in self._iter(with_final=False, filter_passthrough=True):
+                if name in updated or _is_stream_safe(step) or not _is_fitted(step):
+                    save(step)
+                    Xt = _partial_fit_transform_one(step, Xt, y, routed_params[name])
+                else:
+                    Xt = step.transform(Xt, **routed_params[name].transform)
+            final_name, final_step = self.steps[-1]
+            if final_step is not None and final_step != "passthrough":
+                final_params = dict(routed_params[final_name].partial_fit)
+                if classes is not None:
+                    final_params["classes"] = classes
+                save(final_step)
+                final_step.partial_fit(Xt, y, **final_params)
         return self
+
+    def _check_update_steps(self):
+        """The names in ``update_steps``, checked against the steps, as a set."""
+        if self.update_steps is None:
+            return set()
+        intermediate = dict(self.steps[:-1])
+        for name in self.update_steps:
+            if name == self.steps[-1][0]:
+                raise ValueError(
+                    f"update_steps names the final step {name!r}, which partial_fit "
+                    "always updates; list intermediate steps only."
+                )
+            if name not in intermediate:
+                raise ValueError(
+                    f"update_steps names {name!r}, which is no step of the pipeline; "
+                    f"its intermediate steps are {sorted(intermediate)}."
+                )
+            step = intermediate[name]
+            if step is not None and step != "passthrough" and not _can_update(step):
+                raise ValueError(
+                    f"update_steps names {name!r}, but {type(step).__name__} has no "
+                    "partial_fit to update it with."
+                )
+        return set(self.update_steps)
 
     def _check_partial_fit_params(self, params):
         if _routing_enabled():
@@ -220,11 +399,7 @@ class IncrementalPipeline(Pipeline):
             if idx == len(self.steps) - 1:
                 mapping.add(caller="partial_fit", callee="partial_fit")
             else:
-                learner = (
-                    "partial_fit"
-                    if hasattr(step, "partial_fit_transform") or hasattr(step, "partial_fit")
-                    else "fit"
-                )
+                learner = "partial_fit" if _can_update(step) else "fit"
                 mapping.add(caller="partial_fit", callee=learner).add(
                     caller="partial_fit", callee="transform"
                 )
@@ -232,7 +407,9 @@ class IncrementalPipeline(Pipeline):
         return router
 
 
-def make_incremental_pipeline(*steps, memory=None, transform_input=None, verbose=False):
+def make_incremental_pipeline(
+    *steps, memory=None, transform_input=None, verbose=False, update_steps=None
+):
     """Construct an :class:`IncrementalPipeline` from the given estimators.
 
     The steps are named after their classes, lower-cased, as
@@ -248,6 +425,10 @@ def make_incremental_pipeline(*steps, memory=None, transform_input=None, verbose
         Passed to the pipeline (used by ``fit`` only).
     verbose : bool, default=False
         Passed to the pipeline.
+    update_steps : list of str, default=None
+        Intermediate steps (by their generated names) that ``partial_fit`` keeps
+        updating although they are not stream-safe; breaks exactness (see
+        :class:`IncrementalPipeline`).
 
     Returns
     -------
@@ -269,4 +450,5 @@ def make_incremental_pipeline(*steps, memory=None, transform_input=None, verbose
         memory=memory,
         transform_input=transform_input,
         verbose=verbose,
+        update_steps=update_steps,
     )

@@ -1,5 +1,6 @@
-"""Tests of IncrementalPipeline: partial_fit through every step, parameter routing."""
+"""Tests of IncrementalPipeline: partial_fit through every step, frozen steps, all-or-nothing calls, routing."""
 
+import joblib
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
@@ -12,7 +13,7 @@ from sklearn.preprocessing import Normalizer, StandardScaler
 from sklearn.random_projection import GaussianRandomProjection
 from sklearn.svm import SVC
 
-from sklearn_acil import SLAMClassifier
+from sklearn_acil import ACILClassifier, SessionAligner, SLAMClassifier
 from sklearn_acil._alignment import AnalyticDomainAdapter, MomentAligner
 from sklearn_acil._pipeline import IncrementalPipeline, make_incremental_pipeline
 
@@ -63,14 +64,19 @@ def _chain():
     ]
 
 
-def test_partial_fit_equals_chaining_the_steps_by_hand():
+@pytest.mark.parametrize("update_scaler", [False, True], ids=["frozen", "updated"])
+def test_partial_fit_equals_chaining_the_steps_by_hand(update_scaler):
     classes = np.arange(6)
-    pipe = make_incremental_pipeline(*_chain())
+    pipe = make_incremental_pipeline(
+        *_chain(), update_steps=["standardscaler"] if update_scaler else None
+    )
     adda, scaler, projection, normalizer, sgd = (clone(step) for step in _chain())
     for task, (X, y) in enumerate(_tasks()):
         pipe.partial_fit(X, y, classes=classes)
         Xt = adda.partial_fit_transform(X, y)
-        Xt = scaler.partial_fit(Xt).transform(Xt)
+        if task == 0 or update_scaler:
+            scaler.partial_fit(Xt)
+        Xt = scaler.transform(Xt)
         if task == 0:
             projection.fit(Xt)
         Xt = projection.transform(Xt)
@@ -253,3 +259,210 @@ def test_neural_adapter_streams_in_the_pipeline():
         sgd.partial_fit(Xt, y, classes=np.arange(6))
     assert pipe[0].n_calls_ == 3
     assert_allclose(pipe[-1].coef_, sgd.coef_, rtol=0, atol=1e-10)
+
+
+# --- Which steps keep learning ------------------------------------------------
+
+
+class _StreamSafeRecorder(_PartialFitRecorder):
+    """A third-party step that declares itself stream-safe."""
+
+    _stream_safe = True
+
+
+def test_default_freezes_a_standard_scaler_after_the_first_call():
+    tasks = _tasks()
+    pipe = make_incremental_pipeline(StandardScaler(), SGDClassifier(random_state=0))
+    pipe.partial_fit(*tasks[0], classes=np.arange(6))
+    frozen = joblib.hash(pipe[0])
+    by_hand = StandardScaler().fit(tasks[0][0])
+    sgd = SGDClassifier(random_state=0).partial_fit(
+        by_hand.transform(tasks[0][0]), tasks[0][1], classes=np.arange(6)
+    )
+    for X, y in tasks[1:]:
+        pipe.partial_fit(X, y)
+        sgd.partial_fit(by_hand.transform(X), y)
+    assert joblib.hash(pipe[0]) == frozen
+    assert pipe[0].n_samples_seen_ == len(tasks[0][0])
+    assert_allclose(pipe[-1].coef_, sgd.coef_, rtol=0, atol=1e-10)
+
+
+def test_opting_in_updates_the_scaler():
+    tasks = _tasks()
+    pipe = make_incremental_pipeline(
+        StandardScaler(), SGDClassifier(random_state=0), update_steps=["standardscaler"]
+    )
+    for X, y in tasks:
+        pipe.partial_fit(X, y, classes=np.arange(6))
+    every_row = np.vstack([X for X, _ in tasks])
+    assert pipe[0].n_samples_seen_ == len(every_row)
+    assert_allclose(pipe[0].mean_, every_row.mean(axis=0), rtol=1e-12)
+    assert_allclose(pipe[0].var_, every_row.var(axis=0), rtol=1e-12)
+
+
+def test_stream_safe_steps_keep_learning():
+    tasks = _tasks()
+    pipe = make_incremental_pipeline(
+        MomentAligner(),
+        SessionAligner(),
+        _StreamSafeRecorder(),
+        _PartialFitRecorder(),
+        SGDClassifier(random_state=0),
+    )
+    for X, y in tasks:
+        pipe.partial_fit(X, y, classes=np.arange(6))
+    assert pipe[0].n_calls_ == len(tasks)
+    assert pipe[1].n_samples_seen_ == sum(len(y) for _, y in tasks)
+    methods = [method for method, _ in pipe[2].received_]
+    assert methods.count("partial_fit") == len(tasks)
+    methods = [method for method, _ in pipe[3].received_]
+    assert methods.count("partial_fit") == 1 and methods.count("transform") == len(tasks)
+
+
+def test_a_prefitted_step_is_not_refitted():
+    tasks = _tasks()
+    scaler = StandardScaler().fit(tasks[2][0])
+    fitted = joblib.hash(scaler)
+    pipe = make_incremental_pipeline(scaler, SGDClassifier(random_state=0))
+    for X, y in tasks:
+        pipe.partial_fit(X, y, classes=np.arange(6))
+    assert joblib.hash(scaler) == fitted
+
+
+@pytest.mark.parametrize(
+    "update_steps, message",
+    [
+        (["nostep"], "no step of the pipeline"),
+        (["sgdclassifier"], "final step"),
+        (["gaussianrandomprojection"], "no partial_fit"),
+    ],
+)
+def test_update_steps_are_checked_before_anything_learns(update_steps, message):
+    X, y = _tasks()[0]
+    pipe = make_incremental_pipeline(
+        StandardScaler(),
+        GaussianRandomProjection(4, random_state=0),
+        SGDClassifier(random_state=0),
+        update_steps=update_steps,
+    )
+    before = joblib.hash(pipe)
+    with pytest.raises(ValueError, match=message):
+        pipe.partial_fit(X, y, classes=np.arange(6))
+    assert joblib.hash(pipe) == before
+
+
+# --- All-or-nothing calls -------------------------------------------------------
+
+
+def test_a_bad_sample_weight_for_the_classifier_leaves_the_aligner_unchanged():
+    # The case of issue 11: the aligner must not keep the failed call's rows.
+    tasks = _tasks()
+    pipe = make_incremental_pipeline(MomentAligner(), ACILClassifier())
+    X, y = tasks[0]
+    with pytest.raises(ValueError):
+        pipe.partial_fit(5 * X + 3, y, acilclassifier__sample_weight=-np.ones(len(y)))
+    assert not hasattr(pipe[0], "n_calls_")
+    pipe.partial_fit(X, y)
+    before = joblib.hash(pipe)
+    X, y = tasks[1]
+    with pytest.raises(ValueError):
+        pipe.partial_fit(5 * X + 3, y, acilclassifier__sample_weight=-np.ones(len(y)))
+    assert joblib.hash(pipe) == before
+    assert pipe[0].n_calls_ == 1
+
+
+def _learns_then_fails(method):
+    def learns_then_fails(self, *args, **kwargs):
+        method(self, *args, **kwargs)  # change the step's state first
+        raise RuntimeError("injected failure")
+
+    return learns_then_fails
+
+
+def _fails(method):
+    def fails(self, *args, **kwargs):
+        raise RuntimeError("injected failure")
+
+    return fails
+
+
+# (step index, class, method) of the injected failure, for the pipeline below:
+# a stream-safe aligner, an opted-in scaler, a frozen projection, an aligner
+# at the end of the chain, and the final classifier (which updates coef_ in place).
+FAILURES = [
+    (0, AnalyticDomainAdapter, "partial_fit_transform", _learns_then_fails),
+    (1, StandardScaler, "partial_fit", _learns_then_fails),
+    (1, StandardScaler, "transform", _fails),
+    (2, GaussianRandomProjection, "transform", _fails),
+    (3, SessionAligner, "partial_fit_transform", _learns_then_fails),
+    (4, SGDClassifier, "partial_fit", _learns_then_fails),
+]
+
+
+@pytest.mark.parametrize(
+    "index, cls, method, failure", FAILURES, ids=[f"{c.__name__}.{m}" for _, c, m, _ in FAILURES]
+)
+def test_a_failure_in_any_step_restores_every_step(monkeypatch, index, cls, method, failure):
+    def pipeline():
+        return make_incremental_pipeline(
+            AnalyticDomainAdapter(),
+            StandardScaler(),
+            GaussianRandomProjection(6, random_state=0),
+            SessionAligner(),
+            SGDClassifier(random_state=0),
+            update_steps=["standardscaler"],
+        )
+
+    tasks = _tasks()
+    pipe, never_failed = pipeline(), pipeline()
+    for X, y in tasks[:2]:
+        pipe.partial_fit(X, y, classes=np.arange(6))
+        never_failed.partial_fit(X, y, classes=np.arange(6))
+    steps = list(pipe.steps)
+    before = [joblib.hash(step) for _, step in steps]
+    with monkeypatch.context() as patch:
+        patch.setattr(cls, method, failure(getattr(cls, method)))
+        with pytest.raises(RuntimeError, match="injected failure"):
+            pipe.partial_fit(*tasks[2])
+    assert isinstance(pipe[index], cls)
+    assert pipe.steps == steps
+    assert [joblib.hash(step) for _, step in pipe.steps] == before
+    # ... and the stream goes on as if the failed call never happened.
+    pipe.partial_fit(*tasks[2])
+    never_failed.partial_fit(*tasks[2])
+    assert_allclose(pipe[-1].coef_, never_failed[-1].coef_, rtol=0, atol=1e-12)
+
+
+def test_a_failed_call_restores_a_neural_final_step(monkeypatch):
+    pytest.importorskip("torch")
+    from baselines import FineTuneClassifier
+
+    from _check_instances import NET_SMALL
+
+    def pipeline():
+        return make_incremental_pipeline(
+            GaussianRandomProjection(8, random_state=0), FineTuneClassifier(**NET_SMALL)
+        )
+
+    tasks = _tasks()
+    pipe, never_failed = pipeline(), pipeline()
+    pipe.partial_fit(*tasks[0], classes=np.arange(6))
+    never_failed.partial_fit(*tasks[0], classes=np.arange(6))
+    X_test = tasks[1][0]
+    before = pipe.predict_proba(X_test)
+    net = pipe[-1]
+    with monkeypatch.context() as patch:
+        patch.setattr(
+            FineTuneClassifier,
+            "partial_fit",
+            _learns_then_fails(FineTuneClassifier.partial_fit),
+        )
+        with pytest.raises(RuntimeError, match="injected failure"):
+            pipe.partial_fit(*tasks[1])
+    assert pipe[-1] is net
+    assert_allclose(pipe.predict_proba(X_test), before, rtol=0, atol=0)
+    # The restored network and its optimizer train on as if nothing had failed.
+    pipe.partial_fit(*tasks[1])
+    never_failed.partial_fit(*tasks[1])
+    assert not np.allclose(pipe.predict_proba(X_test), before)
+    assert_allclose(pipe.predict_proba(X_test), never_failed.predict_proba(X_test), atol=1e-6)

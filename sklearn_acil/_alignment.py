@@ -96,8 +96,8 @@ class _SessionAlignerMixin(OneToOneFeatureMixin, TransformerMixin, BaseEstimator
     }
 
     # Read by IncrementalPipeline: a later call's training output is aligned to
-    # the task-1 reference, which never moves, so the steps after it may keep
-    # learning from it.
+    # the task-1 reference the transformer keeps, so the steps after it may keep
+    # learning from it at every call.
     _stream_safe = True
 
     def _reset(self):

@@ -168,8 +168,9 @@ def test_session_alignment_recovers_the_unshifted_accuracy():
 
 def test_mode_copies_evaluate_one_pipeline_without_changing_it():
     tasks, sessions = _shifted_stream(n_sessions=1)
+    X_train = np.vstack([X for X, _ in tasks])
     pipe = make_incremental_pipeline(SessionAligner(), RidgeClassifier())
-    pipe.fit(np.vstack([X for X, _ in tasks]), np.concatenate([y for _, y in tasks]))
+    pipe.fit(X_train, np.concatenate([y for _, y in tasks]))
     before = joblib.hash(pipe)
     fitted = pipe.named_steps["sessionaligner"]
     no_alignment = copy.copy(pipe).set_params(sessionaligner="passthrough")
@@ -178,12 +179,29 @@ def test_mode_copies_evaluate_one_pipeline_without_changing_it():
     )
     _, X, _ = sessions[0]
     classifier = pipe[-1]
-    assert_allclose(no_alignment.decision_function(X), classifier.decision_function(X))
-    assert_allclose(
-        causal.decision_function(X),
-        classifier.decision_function(SessionAligner(mode="causal").fit(
-            np.vstack([X for X, _ in tasks])).transform(X)),
-    )
-    assert_allclose(pipe.decision_function(X), classifier.decision_function(fitted.transform(X)))
+    by_hand = {
+        "none": X,
+        "session": SessionAligner().fit(X_train).transform(X),
+        "causal": SessionAligner(mode="causal").fit(X_train).transform(X),
+    }
+    for view, mode in [(no_alignment, "none"), (pipe, "session"), (causal, "causal")]:
+        assert_allclose(
+            view.decision_function(X), classifier.decision_function(by_hand[mode]), rtol=1e-12
+        )
     assert joblib.hash(pipe) == before
     assert fitted.mode == "session"
+
+
+def test_online_session_follows_set_output_and_feature_names():
+    pd = pytest.importorskip("pandas")
+    columns = [f"f{i}" for i in range(5)]
+    train = pd.DataFrame(_session(seed=7), columns=columns)
+    aligner = SessionAligner(mode="causal").set_output(transform="pandas").fit(train)
+    frames = pd.DataFrame(_session(seed=8), columns=columns)
+    online = aligner.new_session()
+    out = pd.concat([online.transform(frames.iloc[:20]), online.transform(frames.iloc[20:])])
+    assert list(out.columns) == columns
+    assert_array_equal(out.index, frames.index)
+    assert_allclose(out.to_numpy(), aligner.transform(frames).to_numpy(), rtol=1e-10, atol=1e-10)
+    with pytest.warns(UserWarning, match="feature names"):
+        online.transform(frames.to_numpy()[:3])

@@ -10,15 +10,38 @@ from scipy.special import softmax
 from sklearn.preprocessing import normalize
 
 
-def l2_rows(X):
-    """Rows scaled to unit Euclidean norm (zero rows stay zero).
+# Sums of squares in [_SAFE_SQUARES, inf) were computed without overflow and without
+# losing precision to underflow (the smallest normal double is about 2.2e-308).
+_SAFE_SQUARES = 1e-290
 
-    What ``sklearn.preprocessing.normalize`` computes, without its input validation:
-    this runs on every call's rows, which the estimator has already validated.
+
+def l2_rows(X):
+    """Rows scaled to unit Euclidean norm (zero rows stay zero), whatever their scale.
+
+    What ``sklearn.preprocessing.normalize`` computes, without its input validation
+    (this runs on every call's rows, which the estimator has already validated) and
+    without its overflow: squaring values beyond about 1e154 overflows and values
+    below about 1e-154 underflow, so such a row would come out as zeros or nans.
+    The rows whose sum of squares is not safely finite and normal (zero rows
+    among them) are divided by their largest absolute value first, as LAPACK's
+    ``nrm2`` guards the same sum; the others, almost always all of them, take the
+    plain sum of squares, which keeps the hot path at one pass over the rows.
     """
-    norms = np.sqrt(np.einsum("ij,ij->i", X, X))
+    squares = np.einsum("ij,ij->i", X, X)
+    unsafe = ~((squares >= _SAFE_SQUARES) & (squares < np.inf))
+    norms = np.sqrt(squares)
+    if unsafe.any():
+        norms[unsafe] = _guarded_norms(X[unsafe])
     norms[norms == 0.0] = 1.0
     return X / norms[:, np.newaxis]
+
+
+def _guarded_norms(X):
+    """Euclidean row norms computed on rows scaled by their largest absolute value."""
+    largest = np.max(np.abs(X), axis=1, initial=0.0)
+    scale = np.where(largest == 0.0, 1.0, largest)
+    scaled = X / scale[:, np.newaxis]
+    return largest * np.sqrt(np.einsum("ij,ij->i", scaled, scaled))
 
 
 def cosine_logits(X_normalized, weights, kappa):

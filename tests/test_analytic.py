@@ -381,3 +381,14 @@ def test_merge_unites_label_sets():
     joint = ACILClassifier().fit(X, y)
     assert np.array_equal(left.classes_, joint.classes_)
     assert np.allclose(left.decision_function(X), joint.decision_function(X), rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["vanilla", "slam"])
+@pytest.mark.parametrize("scale", [1e200, 1e-200])
+def test_row_scale_does_not_change_learning_or_predictions(name, scale):
+    X, y = _stream(21)
+    est = make_variant(name, random_state=0).fit(X, y)
+    scaled = make_variant(name, random_state=0).fit(X * scale, y)
+    assert np.array_equal(est.predict(X * scale), est.predict(X))
+    assert np.array_equal(scaled.predict(X * scale), est.predict(X))
+    assert np.allclose(scaled.decision_function(X * scale), est.decision_function(X), rtol=1e-9, atol=1e-9)

@@ -7,6 +7,7 @@ import pytest
 
 from sklearn_acil._targets import (
     cosine_logits,
+    l2_rows,
     eta_gmm,
     eta_hinf,
     onehot_targets,
@@ -66,3 +67,21 @@ def test_onehot_and_placement():
     assert np.array_equal(onehot_targets(np.array([2, 0]), 3, as_sparse=True).toarray(), [[0, 0, 1], [1, 0, 0]])
     placed = place_columns(np.array([[0.25, 0.75]]), np.array([1, 3]), 4)
     assert np.array_equal(placed, [[0.0, 0.25, 0.0, 0.75]])
+
+
+@pytest.mark.parametrize("scale", [1e-300, 1e-200, 1e-160, 1.0, 1e160, 1e200, 1e300])
+def test_l2_rows_do_not_overflow_or_underflow(scale):
+    X = np.random.default_rng(0).normal(size=(6, 40))
+    X[3] = 0.0
+    expected = X / np.maximum(np.linalg.norm(X, axis=1, keepdims=True), 1e-300)
+    got = l2_rows(X * scale)
+    assert np.allclose(got, expected, rtol=1e-14, atol=1e-15)
+    assert not got[3].any()
+
+
+def test_l2_rows_by_hand_at_every_scale():
+    X = np.array([[3e200, 4e200], [3.0, 4.0], [3e-200, 4e-200], [0.0, 0.0]])
+    got = l2_rows(X)
+    assert np.allclose(got[:3], np.tile([0.6, 0.8], (3, 1)), rtol=1e-15, atol=0)
+    assert np.array_equal(got[1], [0.6, 0.8])
+    assert np.array_equal(got[3], [0.0, 0.0])

@@ -112,7 +112,7 @@ def main(argv=None):
                 gap = max(
                     np.abs(a - b).max() / np.abs(b).max()
                     for est in learned[1:]
-                    for a, b in zip(est._weights(), learned[0]._weights())
+                    for a, b in zip(est._snapshot.weights(), learned[0]._snapshot.weights())
                 )
                 print(f"acil  max relative gap of W, Dask calls vs in-memory stream: {gap:.1e}")
             del learned

@@ -14,30 +14,18 @@ from sklearn.utils.validation import (
     validate_data,
 )
 
-from . import _rls
-from ._mixture import fit_partition, partition_temperature, responsibilities
-from ._targets import (
-    cosine_logits,
-    eta_gmm,
-    eta_hinf,
-    l2_rows,
-    onehot_targets,
-    place_columns,
-    soft_targets,
-    teacher_positions,
+from . import _state
+from ._call_statistics import (
+    CallModel,
+    absorb,
+    component_responsibilities,
+    in_memory_call,
+    learned_positions,
+    student_rows,
 )
-from ._teacher import TEACHER_REG, teacher_logits
+from ._mixture import fit_partition
+from ._state import AnalyticState
 from ._utils import check_call_targets, grow_label_set, rollback_on_error
-
-_FITTED_STATE = (
-    "classes_",
-    "learned_mask_",
-    "projection_",
-    "partition_centers_",
-    "n_calls_",
-    "_states",
-    "_solved",
-)
 
 
 class AnalyticClassifier(ClassifierMixin, BaseEstimator):
@@ -140,9 +128,16 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     Notes
     -----
     The combined factor of Eq. 14, ``eta = eta_gmm * eta_hinf``, multiplies each
-    call's Gram term. W is solved only when a prediction needs it and cached until
-    the next update. Memory is O(d^2 + dC) per component, whatever the number of
+    call's Gram term. Memory is O(d^2 + dC) per component, whatever the number of
     rows streamed.
+
+    Every call builds a new immutable state (label set, learned classes, R or K
+    and Q per component, fitted projection and partition) and swaps it in with one
+    assignment; W is solved when a prediction first needs it and cached inside
+    that state. A ``predict`` running in another thread during ``partial_fit``
+    therefore sees the state before or after the call, never a mix. (``fit`` on
+    rows of a different width is not covered: ``n_features_in_`` is set when the
+    call starts.)
 
     References
     ----------
@@ -263,121 +258,75 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         return self._partial_fit(X, y, classes, sample_weight, reset=not _is_fitted(self))
 
     def _partial_fit(self, X, y, classes, sample_weight, reset):
+        # The new state is built aside and assigned in one statement at the end, so
+        # that a concurrent predict sees the state before or after, and a failed
+        # call leaves it untouched (validate_data may set n_features_in_ on a
+        # first call: rollback_on_error restores that).
         with rollback_on_error(self):
-            if reset:
-                for name in _FITTED_STATE:
-                    self.__dict__.pop(name, None)
             X, y = validate_data(self, X, y, reset=reset, dtype=[np.float64, np.float32])
             check_call_targets(y)
             sample_weight = _check_sample_weight(
                 sample_weight, X, dtype=np.float64, ensure_non_negative=True
             )
             X = X.astype(np.float64, copy=False)
-            classes_ = grow_label_set(None if reset else self.classes_, classes, y)
-
+            previous = None if reset else self._snapshot
+            classes_ = grow_label_set(None if reset else previous.classes, classes, y)
             if reset:
-                self.projection_ = None if self.projection is None else clone(self.projection).fit(X)
-            student = self._student_rows(X)
-            if reset:
-                self.partition_centers_ = fit_partition(
-                    student, self.n_components, sample_weight, self.random_state
-                )
-            states, learned = self._begin_call(classes_, student.shape[1])
-            y_indices = np.searchsorted(classes_, y)
-            learned[y_indices[sample_weight > 0]] = True
-            targets = self._call_targets(X, y_indices, sample_weight, len(classes_))
-            eta = self._eta(n_known=int(learned.sum()), n_total=len(classes_))
-            gamma = self._responsibilities(student)
-            for k, state in enumerate(states):
-                rows, rows_targets = _rls.weighted_rows(
-                    student, targets, sample_weight * gamma[:, k]
-                )
-                states[k] = _rls.update_state(state, rows, rows_targets, eta, self.solver)
-            self._end_call(classes_, learned, states)
+                projection = None if self.projection is None else clone(self.projection).fit(X)
+                student = student_rows(projection, X)
+                centers = fit_partition(student, self.n_components, sample_weight, self.random_state)
+                previous = AnalyticState.initial(classes_, projection, centers, self.reg, self.solver)
+            else:
+                student = student_rows(previous.projection, X)
+            model = CallModel.for_call(self, classes_, previous.projection, previous.centers)
+            y_indices = model.label_indices(y)
+            call = in_memory_call(model, X, student, y_indices, sample_weight)
+            positions = learned_positions(y_indices, sample_weight)
+            self._snapshot = absorb(previous, model, call, positions, self.solver)
         return self
 
-    def _begin_call(self, classes_, n_student_features):
-        """States and learned-class mask widened to a call's label set ``classes_``.
+    def __sklearn_is_fitted__(self):
+        return "_snapshot" in self.__dict__
 
-        Before the first call: one initial state per partition component (in the
-        form the solver starts from) and no class learned.
-        """
-        n_classes = len(classes_)
-        learned = np.zeros(n_classes, dtype=bool)
-        if not hasattr(self, "_states"):
-            form = "woodbury" if self.solver == "woodbury" else "cholesky"
-            states = [
-                _rls.initial_state(n_student_features, n_classes, self.reg, form)
-                for _ in range(len(self.partition_centers_))
-            ]
-            return states, learned
-        old_positions = np.searchsorted(classes_, self.classes_)
-        learned[old_positions] = self.learned_mask_
-        states = [_rls.reindex_classes(s, old_positions, n_classes) for s in self._states]
-        return states, learned
+    # The fitted attributes are views of the one snapshot (see _state.AnalyticState).
 
-    def _end_call(self, classes_, learned, states):
-        """Assign a call's results: everything a call changes, in one place."""
-        self.classes_ = classes_
-        self.learned_mask_ = learned
-        self.n_calls_ = getattr(self, "n_calls_", 0) + 1
-        self._states = states
-        # Filled lazily by _weights(); a fresh container so that predictions
-        # mutate its content, never the estimator's attribute dict.
-        self._solved = {}
+    @property
+    def classes_(self):
+        return self._fitted_snapshot().classes
 
-    def _student_rows(self, X):
-        """The rows R and Q learn from: projected if asked, then L2-normalized."""
-        if self.projection_ is not None:
-            X = np.asarray(self.projection_.transform(X), dtype=np.float64)
-        return l2_rows(X)
+    @property
+    def learned_mask_(self):
+        return self._fitted_snapshot().learned_mask
 
-    def _responsibilities(self, student):
-        temperature = partition_temperature(
-            self.T_base, self.delta, len(self.partition_centers_)
-        )
-        return responsibilities(student, self.partition_centers_, temperature)
+    @property
+    def projection_(self):
+        return self._fitted_snapshot().projection
 
-    def _uses_teacher(self):
-        return self.targets == "teacher" or self.unscented
+    @property
+    def partition_centers_(self):
+        return self._fitted_snapshot().centers
 
-    def _call_targets(self, X, y_indices, sample_weight, n_classes):
-        """Targets ``Y_t`` (B x C) of one call: one-hot, or the teacher's soft targets."""
-        if not self._uses_teacher():
-            return onehot_targets(y_indices, n_classes, as_sparse=True)
-        positions, local = teacher_positions(y_indices, sample_weight)
-        logits = teacher_logits(
-            X, local, len(positions), sample_weight, TEACHER_REG, self.kappa
-        )
-        alpha = self.unscented_alpha if self.unscented else None
-        local_targets = soft_targets(logits, self.temperature, sample_weight, alpha)
-        return place_columns(local_targets, positions, n_classes)
+    @property
+    def n_calls_(self):
+        return self._fitted_snapshot().n_calls
 
-    def _eta(self, n_known, n_total):
-        """The combined Gram factor of Eq. 14 for one call."""
-        eta = 1.0
-        if self.gmm_scaling:
-            eta *= eta_gmm(n_known, n_total)
-        if self.hinf_gamma is not None:
-            eta *= eta_hinf(self.hinf_gamma)
-        return eta
-
-    def _weights(self):
-        """Per-component W, solved on first use after an update and cached."""
-        if "weights" not in self._solved:
-            self._solved["weights"] = [_rls.solve_weights(state) for state in self._states]
-        return self._solved["weights"]
+    def _fitted_snapshot(self):
+        try:
+            return self.__dict__["_snapshot"]
+        except KeyError:
+            # AttributeError, so that hasattr(est, "classes_") is False before fit.
+            raise AttributeError(
+                f"This {type(self).__name__} is not fitted yet: it has no learned state."
+            ) from None
 
     def _logits(self, X):
+        """The snapshot read for this prediction, and the rows' logits from it."""
         check_is_fitted(self)
+        snapshot = self._snapshot
         X = validate_data(self, X, reset=False, dtype=[np.float64, np.float32])
-        student = self._student_rows(X.astype(np.float64, copy=False))
-        gamma = self._responsibilities(student)
-        logits = np.zeros((student.shape[0], len(self.classes_)))
-        for k, weights in enumerate(self._weights()):
-            logits += gamma[:, k : k + 1] * cosine_logits(student, weights, self.kappa)
-        logits[:, ~self.learned_mask_] = 0.0
-        return logits
+        student = student_rows(snapshot.projection, X.astype(np.float64, copy=False))
+        gamma = component_responsibilities(student, snapshot.centers, self.T_base, self.delta)
+        return snapshot, snapshot.logits(student, gamma, self.kappa)
 
     def decision_function(self, X):
         """Cosine logits over the label set (Eq. 17), 0 for classes not learned.
@@ -394,9 +343,9 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
             expects; if only one of the two classes is learned, +inf or -inf
             toward it.
         """
-        logits = self._logits(X)
-        if len(self.classes_) == 2:
-            masked = np.where(self.learned_mask_, logits, -np.inf)
+        snapshot, logits = self._logits(X)
+        if len(snapshot.classes) == 2:
+            masked = np.where(snapshot.learned_mask, logits, -np.inf)
             with np.errstate(invalid="ignore"):
                 return masked[:, 1] - masked[:, 0]
         return logits
@@ -414,9 +363,9 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         y_pred : ndarray of shape (n_samples,)
             Predicted labels (never a class that is not learned).
         """
-        logits = self._logits(X)
-        logits[:, ~self.learned_mask_] = -np.inf
-        return self.classes_[np.argmax(logits, axis=1)]
+        snapshot, logits = self._logits(X)
+        logits[:, ~snapshot.learned_mask] = -np.inf
+        return snapshot.classes[np.argmax(logits, axis=1)]
 
     def predict_proba(self, X):
         """Softmax of the logits over learned classes; 0 for the others.
@@ -431,9 +380,10 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         proba : ndarray of shape (n_samples, n_classes)
             Class probabilities in the order of ``classes_``.
         """
-        logits = self._logits(X)
+        snapshot, logits = self._logits(X)
+        learned = snapshot.learned_mask
         proba = np.zeros_like(logits)
-        proba[:, self.learned_mask_] = softmax(logits[:, self.learned_mask_], axis=1)
+        proba[:, learned] = softmax(logits[:, learned], axis=1)
         return proba
 
     def predict_log_proba(self, X):
@@ -449,9 +399,10 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         log_proba : ndarray of shape (n_samples, n_classes)
             Log-probabilities in the order of ``classes_``.
         """
-        logits = self._logits(X)
+        snapshot, logits = self._logits(X)
+        learned = snapshot.learned_mask
         log_proba = np.full_like(logits, -np.inf)
-        log_proba[:, self.learned_mask_] = log_softmax(logits[:, self.learned_mask_], axis=1)
+        log_proba[:, learned] = log_softmax(logits[:, learned], axis=1)
         return log_proba
 
     def merge(self, other):
@@ -476,26 +427,10 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         check_is_fitted(self)
         check_is_fitted(other)
         _check_mergeable(self, other)
-        with rollback_on_error(self):
-            classes_ = grow_label_set(self.classes_, None, other.classes_)
-            n_classes = len(classes_)
-            learned = np.zeros(n_classes, dtype=bool)
-            parts = []
-            for est in (self, other):
-                positions = np.searchsorted(classes_, est.classes_)
-                learned[positions] |= est.learned_mask_
-                parts.append(
-                    [_rls.reindex_classes(s, positions, n_classes) for s in est._states]
-                )
-            form = "woodbury" if self.solver == "woodbury" else "cholesky"
-            self._states = [
-                _rls.merge_states(mine, theirs, self.reg, form)
-                for mine, theirs in zip(*parts)
-            ]
-            self.classes_ = classes_
-            self.learned_mask_ = learned
-            self.n_calls_ = self.n_calls_ + other.n_calls_
-            self._solved = {}
+        classes_ = grow_label_set(self.classes_, None, other.classes_)
+        self._snapshot = _state.merged(
+            self._snapshot, other._snapshot, classes_, self.reg, self.solver
+        )
         return self
 
 

@@ -113,16 +113,15 @@ def soft_targets(logits, temperature, sample_weight, unscented_alpha=None):
     return mix_targets(scaled, unscented_spread(scaled, sample_weight, unscented_alpha))
 
 
-def teacher_positions(y_indices, sample_weight):
-    """The call's classes for its teacher, and each row's index among them.
+def local_positions(positions, y_indices):
+    """Each row's index among the classes of a call's teacher.
 
-    The teacher learns the classes with rows of positive weight. A zero-weight row
-    of another class gets an arbitrary valid index, which its zero weight then
-    cancels everywhere.
+    ``positions`` are the teacher's classes (columns of the full label set, sorted):
+    those with rows of positive weight. A zero-weight row of another class gets an
+    arbitrary valid index, which its zero weight then cancels everywhere.
     """
-    positions = np.unique(y_indices[sample_weight > 0])
-    local = np.clip(np.searchsorted(positions, y_indices), 0, len(positions) - 1)
-    return positions, local
+    local = np.searchsorted(positions, y_indices)
+    return np.clip(local, 0, len(positions) - 1)
 
 
 def place_columns(local_targets, positions, n_classes):

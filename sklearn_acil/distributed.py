@@ -6,18 +6,19 @@ component's precision ``R_k`` and ``Z^T diag(w gamma_k) Y`` to its cross-correla
 them chunk by chunk and add them up in a tree; the estimator then takes them in ONE
 update, the same as one ``partial_fit`` on all the rows in memory.
 
-What a call needs besides those sums is itself a reduction over the call's rows, and
-is computed first, each in its own pass over the chunks:
+What a call computes is defined once, in ``sklearn_acil._call_statistics``, for
+both ``partial_fit`` and this module; here are only the chunking, the per-chunk
+validation and the tree reduction of its passes, each a pass over the chunks:
 
 1. the call's labels, and which of them have rows of positive weight (they grow the
    label set, mark classes learned and give ``C_known`` of Eq. 12);
 2. with teacher targets, the call's own teacher (Eq. 7-8): the D x D Gram and the
    D x C_call cross-correlation of the L2-normalized input rows;
-3. with unscented targets (Eq. 10), the population standard deviation of the
-   teacher's scaled logits over all the call's rows, merged across chunks with the
-   parallel (Chan et al.) update of weighted means and squared deviations;
-4. the statistics themselves, with the teacher's targets and the GMM
-   responsibilities row by row.
+3. with unscented targets (Eq. 10), the moments of the teacher's scaled logits over
+   all the call's rows (merged across chunks with Chan et al.'s parallel update);
+4. the per-component sums themselves, with the teacher's targets and the GMM
+   responsibilities row by row, then taken by the estimator with the same
+   ``absorb`` step as ``partial_fit``.
 
 Every pass reads ``X`` again, so nothing larger than a chunk is held anywhere; when
 ``X`` is expensive to compute and fits in the cluster's memory, ``X.persist()`` it
@@ -27,14 +28,13 @@ This module imports Dask; the package itself does not import this module, so Das
 stays an optional dependency (``pip install sklearn-acil[distributed]``).
 """
 
-import copy
-from dataclasses import dataclass, replace
+import functools
+import operator
 from numbers import Integral
 
 import numpy as np
 from scipy import sparse
 from sklearn.base import clone
-from sklearn.preprocessing import normalize
 from sklearn.random_projection import GaussianRandomProjection, SparseRandomProjection
 from sklearn.utils.validation import (
     _check_sample_weight,
@@ -44,10 +44,18 @@ from sklearn.utils.validation import (
     validate_data,
 )
 
-from . import _rls
-from ._analytic import _FITTED_STATE, AnalyticClassifier
-from ._targets import cosine_logits, mix_targets, onehot_targets, place_columns
-from ._teacher import TEACHER_REG, solve_teacher, teacher_statistics
+from ._analytic import AnalyticClassifier
+from ._call_statistics import (
+    CallModel,
+    absorb,
+    call_targets,
+    component_rows,
+    logit_moments,
+    student_rows,
+    teacher_sums,
+)
+from ._state import AnalyticState
+from ._targets import l2_rows
 from ._utils import check_call_targets, grow_label_set, rollback_on_error
 
 try:
@@ -148,9 +156,6 @@ def dask_partial_fit(est, X, y, classes=None, sample_weight=None, *, split_every
     if reset:
         _check_first_call_is_a_reduction(est)
     with rollback_on_error(est):
-        if reset:
-            for name in _FITTED_STATE:
-                est.__dict__.pop(name, None)
         # sklearn's own checks (dimensions, empty input, n_features_in_) on a
         # one-row stand-in of X; the values are checked chunk by chunk.
         validate_data(est, np.zeros((min(X.shape[0], 1),) + X.shape[1:]), reset=reset)
@@ -208,49 +213,46 @@ def _check_first_call_is_a_reduction(est):
 
 
 def _update(est, X, y, classes, sample_weight, reset, split_every):
-    """The body of one call: reductions first, then the estimator's single update."""
+    """The body of one call: reductions of the call's statistics, then one absorb."""
     n_rows, n_features = X.shape
-    blocks = _blocks(X, y, sample_weight)
-    reduce = _tree_reducer(blocks, split_every)
+    reduce = _tree_reducer(_blocks(X, y, sample_weight), split_every)
 
     labels = reduce(_labels_of_chunk, _unite_labels, read_X=False)
     check_call_targets(labels["all"])
     if labels["positive"].size == 0:
         raise ValueError("Sample weights must contain at least one non-zero number.")
-    classes_ = grow_label_set(None if reset else est.classes_, classes, labels["all"])
-    n_classes = len(classes_)
-    call_positions = np.searchsorted(classes_, labels["positive"])
+    previous = None if reset else est._snapshot
+    classes_ = grow_label_set(None if reset else previous.classes, classes, labels["all"])
+    positions = np.searchsorted(classes_, labels["positive"])
 
     if reset:
-        projection_ = None
+        projection = None
         if est.projection is not None:
             # Only the shape (and float64 dtype) of X enter a random projection's fit.
-            projection_ = clone(est.projection).fit(
+            projection = clone(est.projection).fit(
                 sparse.csr_matrix((n_rows, n_features), dtype=np.float64)
             )
         # A single component gives every row responsibility 1 whatever its center
         # (see _mixture.responsibilities); the real center is reduced below.
-        centers = np.zeros((1, _student_width(est, projection_, n_features)))
+        width = student_rows(projection, np.zeros((1, n_features))).shape[1]
+        centers = np.zeros((1, width))
     else:
-        projection_, centers = est.projection_, est.partition_centers_
-    model = _row_model(est, projection_, centers)
+        projection, centers = previous.projection, previous.centers
+    model = CallModel.for_call(est, classes_, projection, centers)
 
-    teacher = _call_teacher(est, reduce, classes_, call_positions) if est._uses_teacher() else None
-    statistics = reduce(_statistics_of_chunk, _add, model, classes_, teacher, reset)
+    teacher = None
+    if model.uses_teacher:
+        teacher = model.teacher(positions)
+        teacher = teacher.solved(reduce(_teacher_sums_of_chunk, _add, model, teacher))
+        if model.unscented_alpha is not None:
+            moments = reduce(_logit_moments_of_chunk, _add, teacher)
+            teacher = teacher.with_spread(moments, model.unscented_alpha)
+    sums = reduce(_component_sums_of_chunk, _add, model, teacher)
 
     if reset:
-        est.projection_ = projection_
-        est.partition_centers_ = _weighted_mean(statistics["row_sum"], statistics["weight"])
-    states, learned = est._begin_call(classes_, centers.shape[1])
-    learned[call_positions] = True
-    eta = est._eta(n_known=int(learned.sum()), n_total=n_classes)
-    for k, state in enumerate(states):
-        # Stored in the form partial_fit's solver would leave for a call of n_rows.
-        form = _rls.choose_form(state, n_rows, est.solver)
-        states[k] = _rls.add_statistics(
-            state, statistics["gram"][k], statistics["cross"][k], eta, form
-        )
-    est._end_call(classes_, learned, states)
+        centers = (sums.row_sum / sums.weight)[np.newaxis, :]
+        previous = AnalyticState.initial(classes_, projection, centers, est.reg, est.solver)
+    est._snapshot = absorb(previous, model, sums, positions, est.solver)
 
 
 # --- the Dask side: chunk tasks and their tree reduction ---------------------------
@@ -294,15 +296,8 @@ def _tree_reducer(blocks, split_every):
 
 
 def _add(parts):
-    """Element-wise sum of dicts of arrays (lists of arrays are summed item by item)."""
-    total = {}
-    for name in parts[0]:
-        values = [part[name] for part in parts]
-        if isinstance(values[0], list):
-            total[name] = [sum(items) for items in zip(*values)]
-        else:
-            total[name] = sum(values)
-    return total
+    """The sum of a few chunk records (each record type defines its own ``+``)."""
+    return functools.reduce(operator.add, parts)
 
 
 def _validated_labels(y_block, w_block):
@@ -338,136 +333,18 @@ def _unite_labels(parts):
     }
 
 
-@dataclass(frozen=True)
-class _CallTeacher:
-    """What a chunk needs of the call's teacher: its classes, weights and spread.
-
-    ``positions`` are the columns, in the label set ``classes``, of the classes the
-    teacher learns (those with rows of positive weight), as in
-    ``AnalyticClassifier._call_targets``; ``coef`` and ``spread`` are filled in as
-    their reductions complete.
-    """
-
-    classes: np.ndarray
-    positions: np.ndarray
-    kappa: float
-    temperature: float
-    coef: np.ndarray | None = None
-    spread: np.ndarray | None = None
-
-    def local_indices(self, y_block):
-        """Rows' positions among the teacher's classes.
-
-        A zero-weight row of another class gets an arbitrary valid position, which
-        its zero weight then cancels.
-        """
-        y_indices = np.searchsorted(self.classes, y_block)
-        local = np.searchsorted(self.positions, y_indices)
-        return np.clip(local, 0, len(self.positions) - 1)
-
-    def scaled_logits(self, X_block):
-        """``S = logits / T`` of the teacher on raw rows (Eq. 9)."""
-        return cosine_logits(normalize(X_block), self.coef, self.kappa) / self.temperature
-
-    def targets(self, X_block, n_classes):
-        """Soft (or unscented) targets over the label set, Eq. 10-11."""
-        # The spread, if any, is the whole call's, not the chunk's own.
-        local = mix_targets(self.scaled_logits(X_block), self.spread)
-        return place_columns(local, self.positions, n_classes)
-
-
-def _call_teacher(est, reduce, classes_, positions):
-    """The call's own teacher (Eq. 7-8) and, for UACIL, its logits' spread (Eq. 10)."""
-    teacher = _CallTeacher(classes_, positions, est.kappa, est.temperature)
-    statistics = reduce(_teacher_statistics_of_chunk, _add, teacher)
-    teacher = replace(
-        teacher, coef=solve_teacher(statistics["gram"], statistics["cross"], TEACHER_REG)
-    )
-    if est.unscented:
-        moments = reduce(_scaled_logit_moments_of_chunk, _merge_moments, teacher)
-        std = np.sqrt(moments["squares"] / moments["weight"])
-        teacher = replace(teacher, spread=est.unscented_alpha * std)
-    return teacher
-
-
-def _teacher_statistics_of_chunk(X_block, y_block, w_block, teacher):
-    """The chunk's share of the teacher's ``X^T diag(w) X`` and ``X^T diag(w) Y`` (Eq. 7)."""
+def _teacher_sums_of_chunk(X_block, y_block, w_block, model, teacher):
     X_block, y_block, w_block = _validated_block(X_block, y_block, w_block)
-    local = onehot_targets(teacher.local_indices(y_block), len(teacher.positions))
-    gram, cross = teacher_statistics(normalize(X_block), local, w_block)
-    return {"gram": gram, "cross": cross}
+    return teacher_sums(teacher, l2_rows(X_block), model.label_indices(y_block), w_block)
 
 
-def _scaled_logit_moments_of_chunk(X_block, y_block, w_block, teacher):
-    """Weight, weighted mean and weighted squared deviations of ``S`` over the chunk."""
+def _logit_moments_of_chunk(X_block, y_block, w_block, teacher):
     X_block, _, w_block = _validated_block(X_block, y_block, w_block)
-    scaled = teacher.scaled_logits(X_block)
-    weight = w_block.sum()
-    if weight == 0:
-        zeros = np.zeros(scaled.shape[1])
-        return {"weight": 0.0, "mean": zeros, "squares": zeros}
-    mean = w_block @ scaled / weight
-    return {"weight": weight, "mean": mean, "squares": w_block @ (scaled - mean) ** 2}
+    return logit_moments(teacher.scaled_logits(l2_rows(X_block)), w_block)
 
 
-def _merge_moments(parts):
-    """Chan et al.'s pairwise update of weighted means and squared deviations."""
-    total = parts[0]
-    for part in parts[1:]:
-        if part["weight"] == 0:
-            continue
-        weight = total["weight"] + part["weight"]
-        delta = part["mean"] - total["mean"]
-        total = {
-            "weight": weight,
-            "mean": total["mean"] + delta * (part["weight"] / weight),
-            "squares": total["squares"]
-            + part["squares"]
-            + delta**2 * (total["weight"] * part["weight"] / weight),
-        }
-    return total
-
-
-def _row_model(est, projection_, centers):
-    """A copy of ``est`` that maps rows to student rows and responsibilities.
-
-    It lacks the d x d state, so that chunk tasks do not ship it around.
-    """
-    model = copy.copy(est)
-    for name in ("_states", "_solved"):
-        model.__dict__.pop(name, None)
-    model.projection_ = projection_
-    model.partition_centers_ = centers
-    return model
-
-
-def _student_width(est, projection_, n_features):
-    model = _row_model(est, projection_, None)
-    return model._student_rows(np.zeros((1, n_features))).shape[1]
-
-
-def _statistics_of_chunk(X_block, y_block, w_block, model, classes_, teacher, with_mean):
-    """The chunk's ``Z^T diag(w gamma_k) Z`` and ``Z^T diag(w gamma_k) Y`` per component."""
+def _component_sums_of_chunk(X_block, y_block, w_block, model, teacher):
     X_block, y_block, w_block = _validated_block(X_block, y_block, w_block)
-    n_classes = len(classes_)
-    if teacher is None:
-        targets = onehot_targets(np.searchsorted(classes_, y_block), n_classes)
-    else:
-        targets = teacher.targets(X_block, n_classes)
-    student = model._student_rows(X_block)
-    gamma = model._responsibilities(student)
-    grams, crosses = [], []
-    for k in range(gamma.shape[1]):
-        rows, rows_targets = _rls.weighted_rows(student, targets, w_block * gamma[:, k])
-        grams.append(rows.T @ rows)
-        crosses.append(rows.T @ rows_targets)
-    statistics = {"gram": grams, "cross": crosses}
-    if with_mean:
-        statistics["row_sum"] = w_block @ student
-        statistics["weight"] = w_block.sum()
-    return statistics
-
-
-def _weighted_mean(row_sum, weight):
-    """The first call's single partition center, as ``fit_partition`` gives it."""
-    return (row_sum / weight)[np.newaxis, :]
+    scaled = None if teacher is None else teacher.scaled_logits(l2_rows(X_block))
+    targets = call_targets(model, teacher, model.label_indices(y_block), scaled)
+    return component_rows(model, model.student_rows(X_block), targets, w_block).sums()

@@ -23,11 +23,12 @@ from ._pipeline import IncrementalPipeline
 from ._rls import RLSState
 from ._session import SessionAligner
 from ._spatial import SpatialQuantizer
+from ._state import AnalyticState
 from ._teacher import TaskSpecialistTeacher
 
 __all__ = ["TRUSTED_TYPES", "trusted_types"]
 
-# The estimators, and the state record inside the analytic classifiers.
+# The estimators, and the state records inside the analytic classifiers.
 _TRUSTED_CLASSES = (
     AnalyticClassifier,
     ACILClassifier,
@@ -41,6 +42,7 @@ _TRUSTED_CLASSES = (
     SessionAligner,
     SpatialQuantizer,
     IncrementalPipeline,
+    AnalyticState,
     RLSState,
 )
 
@@ -53,8 +55,9 @@ def trusted_types():
 
     They are exactly the package's own types that ``skops.io.get_untrusted_types``
     reports for its numpy estimators (the analytic classifiers and their state
-    record ``RLSState``, the teacher, the alignment transformers (training- and test-time), the spatial
-    quantizer and the incremental pipeline). Trusting them means trusting the file
+    records ``AnalyticState`` and ``RLSState``, the teacher, the alignment
+    transformers (training- and test-time), the spatial quantizer and the
+    incremental pipeline). Trusting them means trusting the file
     to hold this package's estimators; review ``get_untrusted_types`` of a file
     from elsewhere before loading it.
 

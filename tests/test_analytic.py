@@ -93,7 +93,7 @@ def test_any_split_gives_the_closed_form(name, n_components):
         for rows in calls:
             est.partial_fit(X[rows], y[rows], classes=np.arange(N_CLASSES))
         expected = _closed_form(est, X, y, calls)
-        for got, want in zip(est._weights(), expected):
+        for got, want in zip(est._snapshot.weights(), expected):
             assert _relative(got, want) < 1e-9
 
 
@@ -105,7 +105,7 @@ def test_incremental_onehot_equals_joint_ridge(solver):
     for rows in _random_splits(len(y), rng, 9):
         est.partial_fit(X[rows], y[rows], classes=np.arange(N_CLASSES))
     ridge = Ridge(alpha=0.1, fit_intercept=False).fit(normalize(X), np.eye(N_CLASSES)[y])
-    assert _relative(est._weights()[0], ridge.coef_.T) < 1e-9
+    assert _relative(est._snapshot.weights()[0], ridge.coef_.T) < 1e-9
 
 
 def test_class_incremental_tasks_equal_joint_ridge():
@@ -126,7 +126,7 @@ def test_solvers_agree_on_the_estimator(name):
         est = make_variant(name, solver=solver, random_state=0)
         for rows in np.array_split(np.arange(len(y)), [1, 2, 50, 200]):
             est.partial_fit(X[rows], y[rows], classes=np.arange(N_CLASSES))
-        weights[solver] = est._weights()
+        weights[solver] = est._snapshot.weights()
     for solver in ("auto", "woodbury"):
         for got, want in zip(weights[solver], weights["cholesky"]):
             assert _relative(got, want) < 1e-9
@@ -176,7 +176,7 @@ def test_eta_scales_the_gram_term_only():
     X, y = _stream(7)
     est = AnalyticClassifier(hinf_gamma=5.0, solver="cholesky").fit(X, y)
     Z = normalize(X)
-    state = est._states[0]
+    state = est._snapshot.components[0]
     assert np.allclose(state.precision, 0.1 * np.eye(10) + 0.96 * Z.T @ Z, rtol=1e-12)
     assert np.allclose(state.cross, Z.T @ np.eye(N_CLASSES)[y], rtol=1e-12)
 
@@ -188,17 +188,17 @@ def test_gmm_scaling_counts_known_classes_after_the_call():
     est.partial_fit(X[rows], y[rows], classes=np.arange(N_CLASSES))
     Z = normalize(X[rows])
     expected = 0.1 * np.eye(10) + eta_gmm(3, N_CLASSES) * Z.T @ Z
-    assert np.allclose(est._states[0].precision, expected, rtol=1e-12)
+    assert np.allclose(est._snapshot.components[0].precision, expected, rtol=1e-12)
 
 
 def test_projection_feeds_the_student_and_not_the_teacher():
     X, y = _stream(9, n_features=30)
     est = make_variant("vanilla", projection=GaussianRandomProjection(8, random_state=0))
     est.fit(X, y)
-    assert est._states[0].n_features == 8
+    assert est._snapshot.components[0].n_features == 8
     assert est.n_features_in_ == 30
     expected = _closed_form(est, X, y, [np.arange(len(y))])
-    assert _relative(est._weights()[0], expected[0]) < 1e-9
+    assert _relative(est._snapshot.weights()[0], expected[0]) < 1e-9
 
 
 def test_sample_weight_equals_repeated_rows():
@@ -224,7 +224,7 @@ def test_float32_input_is_accumulated_in_float64():
     X, y = _stream(12)
     est32 = SLAMClassifier(random_state=0).fit(X.astype(np.float32), y)
     est64 = SLAMClassifier(random_state=0).fit(X.astype(np.float32).astype(np.float64), y)
-    assert est32._states[0].precision.dtype == np.float64
+    assert est32._snapshot.components[0].precision.dtype == np.float64
     assert np.array_equal(est32.decision_function(X), est64.decision_function(X))
 
 
@@ -263,7 +263,7 @@ def test_long_stream_stays_on_the_closed_form():
         est.partial_fit(X[rows], y[rows], classes=np.arange(4))
     Z = normalize(X)
     expected = np.linalg.solve(0.1 * np.eye(d) + Z.T @ Z, Z.T @ np.eye(4)[y])
-    assert _relative(est._weights()[0], expected) < 1e-8
+    assert _relative(est._snapshot.weights()[0], expected) < 1e-8
 
 
 def test_long_woodbury_stream_stays_on_the_closed_form():
@@ -276,7 +276,7 @@ def test_long_woodbury_stream_stays_on_the_closed_form():
         est.partial_fit(X[rows], y[rows], classes=np.arange(4))
     Z = normalize(X)
     expected = np.linalg.solve(0.1 * np.eye(d) + Z.T @ Z, Z.T @ np.eye(4)[y])
-    assert _relative(est._weights()[0], expected) < 1e-8
+    assert _relative(est._snapshot.weights()[0], expected) < 1e-8
 
 
 # --- bad input: the right error, and nothing changed -----------------------------
@@ -366,7 +366,7 @@ def test_merge_of_disjoint_parts_equals_one_stream(name, n_parts):
     for other in estimators[1:]:
         merged.merge(other)
     assert merged.n_calls_ == 5
-    for got, want in zip(merged._weights(), whole._weights()):
+    for got, want in zip(merged._snapshot.weights(), whole._snapshot.weights()):
         assert _relative(got, want) < 1e-9
 
 

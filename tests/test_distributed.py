@@ -85,10 +85,10 @@ def _assert_same_model(got, want, X):
     assert got.n_calls_ == want.n_calls_
     assert got.n_features_in_ == want.n_features_in_
     assert _relative(got.partition_centers_, want.partition_centers_) < 1e-12
-    for mine, theirs in zip(got._states, want._states, strict=True):
+    for mine, theirs in zip(got._snapshot.components, want._snapshot.components, strict=True):
         # The same stored form (R for Cholesky, K for Woodbury) as partial_fit leaves.
         assert (mine.precision is None) == (theirs.precision is None)
-    for mine, theirs in zip(got._weights(), want._weights(), strict=True):
+    for mine, theirs in zip(got._snapshot.weights(), want._snapshot.weights(), strict=True):
         assert _relative(mine, theirs) < 1e-9
     assert np.allclose(got.decision_function(X), want.decision_function(X), rtol=1e-9, atol=1e-9)
 
@@ -180,7 +180,7 @@ def test_chunking_and_fan_in_do_not_change_the_result(in_process):
             make_variant("uacil"), _dask_rows(X, chunks), y, sample_weight=weights,
             split_every=split_every,
         )
-        results.append(est._weights()[0])
+        results.append(est._snapshot.weights()[0])
     for got in results[1:]:
         assert _relative(got, results[0]) < 1e-12
 
@@ -190,7 +190,7 @@ def test_float32_chunks_are_accumulated_in_float64(in_process):
     X32 = X.astype(np.float32)
     streamed = dask_partial_fit(ACILClassifier(), _dask_rows(X32), y)
     in_memory = ACILClassifier().partial_fit(X32, y)
-    assert streamed._states[0].precision.dtype == np.float64
+    assert streamed._snapshot.components[0].precision.dtype == np.float64
     _assert_same_model(streamed, in_memory, X)
 
 

@@ -1,0 +1,345 @@
+"""A call's statistics: what one ``partial_fit`` computes from its rows (Eq. 7-16).
+
+One call of the analytic classifier turns its rows into additive sums and takes them
+into the state. This module owns that computation for both drivers:
+``AnalyticClassifier.partial_fit`` (the call's rows in memory, one block) and
+``sklearn_acil.distributed.dask_partial_fit`` (row chunks on a cluster, their records
+tree-added). A variant switch lives here once; the drivers only move rows around.
+
+Every pass over a block of rows returns a record whose ``+`` merges two blocks, so a
+chunked call gives exactly the sums of the whole call (to rounding):
+
+1. the call's teacher (Eq. 7-8): :func:`teacher_sums` of the L2-normalized teacher
+   rows, then :meth:`CallTeacher.solved`;
+2. for unscented targets (Eq. 10), :func:`logit_moments` of the teacher's scaled
+   logits (weighted mean and squared deviations, merged with Chan et al.'s update),
+   then :meth:`CallTeacher.with_spread`;
+3. :func:`component_rows`: the targets (:func:`call_targets`: one-hot, or Eq. 9-11
+   from the teacher), the responsibilities of the frozen partition, and each
+   component's weighted rows ``sqrt(w gamma_k) Z`` and targets ``sqrt(w gamma_k) Y``.
+   Their :meth:`ComponentRows.sums`, ``Z^T diag(w gamma_k) Z`` and
+   ``Z^T diag(w gamma_k) Y`` (Eq. 15), add over chunks.
+
+:func:`absorb` then takes the call into the state: the label set widened, the call's
+classes marked learned, the call's ``eta`` (Eq. 12-14), each component updated. In
+memory it gets the rows, so that the Woodbury form updates K through B x B systems
+(Eq. 16); from Dask it gets the sums. Both end in one new immutable
+:class:`~._state.AnalyticState`, which the driver assigns in one statement.
+
+What the passes need of the estimator is a :class:`CallModel`: its parameters and
+the fitted maps (projection, partition) of the call, small enough to ship to every
+chunk task. The state (d x d per component) never leaves the driver.
+"""
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from . import _rls
+from ._mixture import partition_temperature, responsibilities
+from ._state import AnalyticState
+from ._targets import (
+    cosine_logits,
+    eta_gmm,
+    eta_hinf,
+    l2_rows,
+    local_positions,
+    mix_targets,
+    onehot_targets,
+    place_columns,
+)
+from ._teacher import TEACHER_REG, solve_teacher, teacher_statistics
+
+
+def student_rows(projection, X):
+    """The rows R and Q learn from: projected if asked, then L2-normalized (Eq. 15)."""
+    if projection is not None:
+        X = np.asarray(projection.transform(X), dtype=np.float64)
+    return l2_rows(X)
+
+
+def component_responsibilities(student, centers, T_base, delta):
+    """``gamma_k(x)`` of the frozen partition at ``T_current = T_base (N + delta)``."""
+    temperature = partition_temperature(T_base, delta, len(centers))
+    return responsibilities(student, centers, temperature)
+
+
+def call_eta(gmm_scaling, hinf_gamma, n_known, n_total):
+    """The combined Gram factor of Eq. 14, ``eta_gmm * eta_hinf`` for those switched on."""
+    eta = 1.0
+    if gmm_scaling:
+        eta *= eta_gmm(n_known, n_total)
+    if hinf_gamma is not None:
+        eta *= eta_hinf(hinf_gamma)
+    return eta
+
+
+@dataclass(frozen=True)
+class CallModel:
+    """The estimator's parameters and fitted maps, as one call's passes need them.
+
+    ``classes`` is the label set after the call; ``projection`` and ``centers`` are
+    the fitted projection and frozen partition the call's student rows go through.
+    """
+
+    classes: np.ndarray
+    projection: object
+    centers: np.ndarray
+    T_base: float
+    delta: float
+    uses_teacher: bool
+    unscented_alpha: float | None
+    temperature: float
+    kappa: float
+    gmm_scaling: bool
+    hinf_gamma: float | None
+
+    @classmethod
+    def for_call(cls, est, classes, projection, centers):
+        """The model of one call of ``est`` (an ``AnalyticClassifier``)."""
+        return cls(
+            classes=classes,
+            projection=projection,
+            centers=centers,
+            T_base=est.T_base,
+            delta=est.delta,
+            uses_teacher=est.targets == "teacher" or est.unscented,
+            unscented_alpha=est.unscented_alpha if est.unscented else None,
+            temperature=est.temperature,
+            kappa=est.kappa,
+            gmm_scaling=est.gmm_scaling,
+            hinf_gamma=est.hinf_gamma,
+        )
+
+    def student_rows(self, X):
+        return student_rows(self.projection, X)
+
+    def responsibilities(self, student):
+        return component_responsibilities(student, self.centers, self.T_base, self.delta)
+
+    def label_indices(self, y):
+        """Rows' positions in the call's label set."""
+        return np.searchsorted(self.classes, y)
+
+    def eta(self, n_known):
+        return call_eta(self.gmm_scaling, self.hinf_gamma, n_known, len(self.classes))
+
+    def teacher(self, positions):
+        """The call's teacher over the classes at ``positions``, not yet solved."""
+        return CallTeacher(positions, self.kappa, self.temperature)
+
+
+# --- pass 1 and 2: the call's teacher and its logits' spread -----------------------
+
+@dataclass(frozen=True)
+class TeacherSums:
+    """``X^T diag(w) X`` (D x D) and ``X^T diag(w) Y`` (D x C_call) of Eq. 7."""
+
+    gram: np.ndarray
+    cross: np.ndarray
+
+    def __add__(self, other):
+        return TeacherSums(self.gram + other.gram, self.cross + other.cross)
+
+
+@dataclass(frozen=True)
+class LogitMoments:
+    """Weight, weighted mean and weighted squared deviations of the scaled logits."""
+
+    weight: float
+    mean: np.ndarray
+    squares: np.ndarray
+
+    def __add__(self, other):
+        """Chan et al.'s pairwise update of weighted means and squared deviations."""
+        if other.weight == 0:
+            return self
+        if self.weight == 0:
+            return other
+        weight = self.weight + other.weight
+        delta = other.mean - self.mean
+        return LogitMoments(
+            weight,
+            self.mean + delta * (other.weight / weight),
+            self.squares + other.squares + delta**2 * (self.weight * other.weight / weight),
+        )
+
+    def std(self):
+        """Population (ddof=0) standard deviation, with the weights."""
+        return np.sqrt(self.squares / self.weight)
+
+
+@dataclass(frozen=True)
+class CallTeacher:
+    """The call's task-specialist teacher (Eq. 7-9) and, for UACIL, its spread.
+
+    ``positions`` are the columns, in the call's label set, of the classes the
+    teacher learns (those with rows of positive weight); ``coef`` and ``spread``
+    are set once their passes are reduced.
+    """
+
+    positions: np.ndarray
+    kappa: float
+    temperature: float
+    coef: np.ndarray | None = None
+    spread: np.ndarray | None = None
+
+    def local_indices(self, y_indices):
+        return local_positions(self.positions, y_indices)
+
+    def solved(self, sums):
+        """The teacher with its weights solved from the call's sums (Eq. 7-8)."""
+        return replace(self, coef=solve_teacher(sums.gram, sums.cross, TEACHER_REG))
+
+    def scaled_logits(self, teacher_rows):
+        """``S = logits / T`` on L2-normalized teacher rows (Eq. 9)."""
+        return cosine_logits(teacher_rows, self.coef, self.kappa) / self.temperature
+
+    def with_spread(self, moments, alpha):
+        """The teacher with the whole call's ``alpha * std(S)`` of Eq. 10."""
+        return replace(self, spread=alpha * moments.std())
+
+    def targets(self, scaled_logits, n_classes):
+        """Soft (or, with a spread, unscented) targets over the label set (Eq. 10-11)."""
+        local = mix_targets(scaled_logits, self.spread)
+        return place_columns(local, self.positions, n_classes)
+
+
+def teacher_sums(teacher, teacher_rows, y_indices, sample_weight):
+    """A block's share of the teacher's sums (Eq. 7), rows L2-normalized."""
+    local = onehot_targets(teacher.local_indices(y_indices), len(teacher.positions))
+    return TeacherSums(*teacher_statistics(teacher_rows, local, sample_weight))
+
+
+def logit_moments(scaled_logits, sample_weight):
+    """A block's :class:`LogitMoments` of the teacher's scaled logits."""
+    weight = float(sample_weight.sum())
+    if weight == 0:
+        zeros = np.zeros(scaled_logits.shape[1])
+        return LogitMoments(0.0, zeros, zeros)
+    mean = sample_weight @ scaled_logits / weight
+    return LogitMoments(weight, mean, sample_weight @ (scaled_logits - mean) ** 2)
+
+
+# --- pass 3: the component sums --------------------------------------------------
+
+def call_targets(model, teacher, y_indices, scaled_logits=None):
+    """Targets ``Y`` (B x C) of a block: one-hot, or the solved teacher's (Eq. 9-11).
+
+    ``scaled_logits`` are the teacher's on the block (None for one-hot targets).
+    One-hot targets are a sparse array: ``X^T Y`` then costs B d flops, not 2 B d C.
+    """
+    if teacher is None:
+        return onehot_targets(y_indices, len(model.classes), as_sparse=True)
+    return teacher.targets(scaled_logits, len(model.classes))
+
+
+@dataclass(frozen=True)
+class ComponentSums:
+    """Per component ``Z^T diag(w gamma_k) Z`` and ``Z^T diag(w gamma_k) Y`` (Eq. 15).
+
+    Also the call's row count and the weighted sum and total weight of its student
+    rows (the single center of a first call's one-component partition).
+    """
+
+    grams: tuple
+    crosses: tuple
+    n_rows: int
+    row_sum: np.ndarray
+    weight: float
+
+    def __add__(self, other):
+        return ComponentSums(
+            tuple(a + b for a, b in zip(self.grams, other.grams)),
+            tuple(a + b for a, b in zip(self.crosses, other.crosses)),
+            self.n_rows + other.n_rows,
+            self.row_sum + other.row_sum,
+            self.weight + other.weight,
+        )
+
+    def update(self, k, state, eta, solver):
+        """Component ``k``'s state plus these sums, in the form ``solver`` picks."""
+        form = _rls.choose_form(state, self.n_rows, solver)
+        return _rls.add_statistics(state, self.grams[k], self.crosses[k], eta, form)
+
+
+@dataclass(frozen=True)
+class ComponentRows:
+    """Per component the weighted rows ``sqrt(w gamma_k) Z`` and targets ``sqrt(w gamma_k) Y``."""
+
+    rows: tuple
+    targets: tuple
+    row_sum: np.ndarray
+    weight: float
+
+    def sums(self):
+        """The additive :class:`ComponentSums` of these rows."""
+        return ComponentSums(
+            tuple(rows.T @ rows for rows in self.rows),
+            tuple(rows.T @ targets for rows, targets in zip(self.rows, self.targets)),
+            self.rows[0].shape[0],
+            self.row_sum,
+            self.weight,
+        )
+
+    def update(self, k, state, eta, solver):
+        """Component ``k``'s state updated with these rows (Eq. 15 or Eq. 16)."""
+        return _rls.update_state(state, self.rows[k], self.targets[k], eta, solver)
+
+
+def component_rows(model, student, targets, sample_weight):
+    """The block's weighted rows per component, with the frozen partition's ``gamma_k``."""
+    gamma = model.responsibilities(student)
+    rows, weighted_targets = [], []
+    for k in range(gamma.shape[1]):
+        rows_k, targets_k = _rls.weighted_rows(student, targets, sample_weight * gamma[:, k])
+        rows.append(rows_k)
+        weighted_targets.append(targets_k)
+    return ComponentRows(
+        tuple(rows), tuple(weighted_targets), sample_weight @ student, float(sample_weight.sum())
+    )
+
+
+def in_memory_call(model, X, student, y_indices, sample_weight):
+    """All passes of a call whose rows are in memory, as one block.
+
+    ``X`` are the call's validated float64 rows (the teacher's input), ``student``
+    their student rows. Returns the call's :class:`ComponentRows`.
+    """
+    teacher, scaled = None, None
+    if model.uses_teacher:
+        # Without a projection the student rows are the teacher's normalized rows.
+        teacher_rows = student if model.projection is None else l2_rows(X)
+        teacher = model.teacher(learned_positions(y_indices, sample_weight))
+        teacher = teacher.solved(teacher_sums(teacher, teacher_rows, y_indices, sample_weight))
+        scaled = teacher.scaled_logits(teacher_rows)
+        if model.unscented_alpha is not None:
+            moments = logit_moments(scaled, sample_weight)
+            teacher = teacher.with_spread(moments, model.unscented_alpha)
+    targets = call_targets(model, teacher, y_indices, scaled)
+    return component_rows(model, student, targets, sample_weight)
+
+
+def learned_positions(y_indices, sample_weight):
+    """The call's classes that it learns: those with rows of positive weight."""
+    return np.unique(y_indices[sample_weight > 0])
+
+
+def absorb(previous, model, call, positions, solver):
+    """The state after a call: ``previous`` with the call's rows or sums taken in.
+
+    ``positions`` are the call's learned classes in ``model.classes``; ``eta`` is
+    computed with them counted (Eq. 12). Returns a new :class:`AnalyticState`.
+    """
+    components, learned = previous.widened(model.classes)
+    learned[positions] = True
+    eta = model.eta(int(learned.sum()))
+    components = tuple(call.update(k, state, eta, solver) for k, state in enumerate(components))
+    return AnalyticState(
+        model.classes,
+        learned,
+        components,
+        previous.projection,
+        previous.centers,
+        previous.n_calls + 1,
+    )

@@ -392,3 +392,80 @@ def test_row_scale_does_not_change_learning_or_predictions(name, scale):
     assert np.array_equal(est.predict(X * scale), est.predict(X))
     assert np.array_equal(scaled.predict(X * scale), est.predict(X))
     assert np.allclose(scaled.decision_function(X * scale), est.decision_function(X), rtol=1e-9, atol=1e-9)
+
+
+# --- predict while learning --------------------------------------------------------
+
+def _growing_calls(n_calls=20, per_call=2, n_features=16, seed=22):
+    """``n_calls`` calls, each bringing ``per_call`` new classes (never declared)."""
+    rng = np.random.default_rng(seed)
+    n_classes = n_calls * per_call
+    centers = rng.normal(size=(n_classes, n_features))
+    y = np.repeat(np.arange(n_classes), 15)
+    X = centers[y] + 0.4 * rng.normal(size=(len(y), n_features))
+    calls = [(X[y // per_call == t], y[y // per_call == t]) for t in range(n_calls)]
+    return calls, X[::3]
+
+
+def _matching_state(outputs, got):
+    """Index of the state whose output equals ``got`` exactly, or None."""
+    for index, want in enumerate(outputs):
+        if want.shape == got.shape and np.array_equal(want, got):
+            return index
+    return None
+
+
+@pytest.mark.parametrize("name", ["vanilla", "slam"])
+def test_concurrent_predict_sees_the_state_before_or_after_a_call(name):
+    import sys
+    import threading
+
+    calls, probe = _growing_calls()
+    methods = ("predict", "decision_function")
+    reference = make_variant(name, random_state=0)
+    expected = {method: [] for method in methods}
+    for X_call, y_call in calls:
+        reference.partial_fit(X_call, y_call)
+        for method in methods:
+            expected[method].append(getattr(reference, method)(probe))
+
+    est = make_variant(name, random_state=0).partial_fit(*calls[0])
+    done = threading.Event()
+    errors, seen = [], {method: [] for method in methods}
+
+    def learn():
+        try:
+            for X_call, y_call in calls[1:]:
+                est.partial_fit(X_call, y_call)
+        except Exception as error:  # reported below, with the readers' errors
+            errors.append(error)
+        finally:
+            done.set()
+
+    def read(method):
+        try:
+            while not done.is_set():
+                seen[method].append(getattr(est, method)(probe))
+        except Exception as error:
+            errors.append(error)
+
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(1e-5)  # interleave the threads finely
+    try:
+        threads = [threading.Thread(target=read, args=(m,)) for m in methods]
+        threads.append(threading.Thread(target=learn))
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+    finally:
+        sys.setswitchinterval(switch)
+
+    assert errors == []
+    for method in methods:
+        states = [_matching_state(expected[method], got) for got in seen[method]]
+        assert None not in states
+        # Each reader saw the calls in order: never an older state after a newer one.
+        assert states == sorted(states)
+    # The readers did run during the stream, not only before or after it.
+    assert len(set(_matching_state(expected["predict"], got) for got in seen["predict"])) > 2

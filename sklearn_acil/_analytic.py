@@ -23,7 +23,7 @@ from ._call_statistics import (
     learned_positions,
     student_rows,
 )
-from ._mixture import fit_partition
+from ._mixture import fit_partition, given_partition
 from ._state import AnalyticState
 from ._utils import check_call_targets, grow_label_set, rollback_on_error
 
@@ -66,11 +66,19 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         R (Q is not scaled, as Eq. 15 writes it). None switches it off.
     n_components : int, default=1
         Number of analytic experts (GMM-ACIL's topological components). The
-        partition is fitted by K-Means on the first call's (student) rows and then
-        frozen; each component keeps its own R and Q, updated with row weights
-        ``gamma_k(x)``, and the logits are ``sum_k gamma_k(x) logits_k(x)``. A
-        first call with fewer distinct rows than components uses one component per
-        distinct row. With 1 the classifier is the paper's Methodology form.
+        partition is fitted by K-Means on the first call's (student) rows, or
+        given as ``partition``, and then frozen; each component keeps its own R
+        and Q, updated with row weights ``gamma_k(x)``. The logits are
+        ``kappa sum_k gamma_k(x) z . W_k[:, c] / n_c``, with one norm per class
+        shared by the experts: the experts' column norms averaged with weights
+        their mass of the class (``sum w gamma_k`` over the class's rows). As the
+        responsibilities become one-hot, a row is then classified by its own
+        expert among the classes that expert learned; normalizing each expert's
+        columns separately (the literal reading of the paper) would rescale a
+        class an expert barely saw to unit norm, and it would compete with the
+        expert's real classes. With 1 component ``n_c = ||W[:, c]||``: Eq. 17,
+        the paper's Methodology form. A first call with fewer distinct rows than
+        components uses one component per distinct row, and warns.
     gmm_scaling : bool, default=False
         Multiply the Gram term by ``eta_gmm = 1 + 0.25 / (1 + 0.5 C_known / C)``
         (Eq. 12), ``C_known`` counting learned classes after the call's classes
@@ -82,10 +90,19 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         L2-normalized rows (squared distances lie in [0, 4]); with the defaults
         and 8 components (T_current = 0.09), the largest responsibility of a
         task-1 row of the embedded data set averages about 0.7: localized, with
-        some sharing between neighbouring components. Sharper settings (T_base
-        0.001-0.002) scored lower there.
+        some sharing between neighbouring components.
     delta : float, default=1.0
         Offset ``delta`` of the temperature law.
+    partition : array-like of shape (n_components, n_student_features), fitted \
+            clusterer or None, default=None
+        A frozen partition to use instead of K-Means on the first call: the
+        centers, or a fitted clusterer with ``cluster_centers_`` (e.g. ``KMeans``
+        fitted on a sample, wrapped in ``sklearn.frozen.FrozenEstimator`` so that
+        ``clone`` keeps it fitted). Centers live in the space of the student rows
+        (projected if there is a projection, then L2-normalized), and there must be
+        ``n_components`` of them. For row-at-a-time streaming, where the first call
+        is too small to fit a partition; it also lets ``dask_partial_fit`` make
+        the first call of a mixture.
     kappa : float, default=16.0
         Logit scale of the cosine logits (Eq. 17).
     projection : transformer or None, default=None
@@ -175,6 +192,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         "T_base": [Interval(Real, 0, None, closed="neither")],
         "delta": [Interval(Real, 0, None, closed="left")],
         "kappa": [Interval(Real, 0, None, closed="neither")],
+        "partition": ["array-like", HasMethods(["fit"]), None],
         "projection": [HasMethods(["fit", "transform"]), None],
         "solver": [StrOptions({"auto", "cholesky", "woodbury"})],
         "random_state": ["random_state"],
@@ -192,6 +210,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         gmm_scaling=False,
         T_base=0.01,
         delta=1.0,
+        partition=None,
         kappa=16.0,
         projection=None,
         solver="auto",
@@ -207,6 +226,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         self.gmm_scaling = gmm_scaling
         self.T_base = T_base
         self.delta = delta
+        self.partition = partition
         self.kappa = kappa
         self.projection = projection
         self.solver = solver
@@ -274,7 +294,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
             if reset:
                 projection = None if self.projection is None else clone(self.projection).fit(X)
                 student = student_rows(projection, X)
-                centers = fit_partition(student, self.n_components, sample_weight, self.random_state)
+                centers = self._first_partition(student, sample_weight)
                 previous = AnalyticState.initial(classes_, projection, centers, self.reg, self.solver)
             else:
                 student = student_rows(previous.projection, X)
@@ -284,6 +304,12 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
             positions = learned_positions(y_indices, sample_weight)
             self._snapshot = absorb(previous, model, call, positions, self.solver)
         return self
+
+    def _first_partition(self, student, sample_weight):
+        """The frozen partition: the user's, or K-Means on the first call's student rows."""
+        if self.partition is not None:
+            return given_partition(self.partition, self.n_components, student.shape[1])
+        return fit_partition(student, self.n_components, sample_weight, self.random_state)
 
     def __sklearn_is_fitted__(self):
         return "_snapshot" in self.__dict__
@@ -444,7 +470,9 @@ def _check_mergeable(first, second):
     differing = sorted(
         name
         for name in params_a
-        if name != "projection" and not _same_value(params_a[name], params_b.get(name))
+        # The fitted projection and partition are compared below, as fitted.
+        if name not in ("projection", "partition")
+        and not _same_value(params_a[name], params_b.get(name))
     )
     if differing:
         raise ValueError(f"Cannot merge estimators whose parameters differ: {differing}.")

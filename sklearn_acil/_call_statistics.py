@@ -238,12 +238,15 @@ def call_targets(model, teacher, y_indices, scaled_logits=None):
 class ComponentSums:
     """Per component ``Z^T diag(w gamma_k) Z`` and ``Z^T diag(w gamma_k) Y`` (Eq. 15).
 
-    Also the call's row count and the weighted sum and total weight of its student
-    rows (the single center of a first call's one-component partition).
+    ``class_mass[k, c]`` is ``sum w gamma_k`` over the rows labelled c (each
+    expert's mass of each class, for the mixture's logits). Also the call's row
+    count and the weighted sum and total weight of its student rows (the single
+    center of a first call's one-component partition).
     """
 
     grams: tuple
     crosses: tuple
+    class_mass: np.ndarray
     n_rows: int
     row_sum: np.ndarray
     weight: float
@@ -252,6 +255,7 @@ class ComponentSums:
         return ComponentSums(
             tuple(a + b for a, b in zip(self.grams, other.grams)),
             tuple(a + b for a, b in zip(self.crosses, other.crosses)),
+            self.class_mass + other.class_mass,
             self.n_rows + other.n_rows,
             self.row_sum + other.row_sum,
             self.weight + other.weight,
@@ -269,6 +273,7 @@ class ComponentRows:
 
     rows: tuple
     targets: tuple
+    class_mass: np.ndarray
     row_sum: np.ndarray
     weight: float
 
@@ -277,6 +282,7 @@ class ComponentRows:
         return ComponentSums(
             tuple(rows.T @ rows for rows in self.rows),
             tuple(rows.T @ targets for rows, targets in zip(self.rows, self.targets)),
+            self.class_mass,
             self.rows[0].shape[0],
             self.row_sum,
             self.weight,
@@ -287,16 +293,24 @@ class ComponentRows:
         return _rls.update_state(state, self.rows[k], self.targets[k], eta, solver)
 
 
-def component_rows(model, student, targets, sample_weight):
+def component_rows(model, student, targets, y_indices, sample_weight):
     """The block's weighted rows per component, with the frozen partition's ``gamma_k``."""
     gamma = model.responsibilities(student)
+    n_classes = len(model.classes)
     rows, weighted_targets = [], []
+    class_mass = np.empty((gamma.shape[1], n_classes))
     for k in range(gamma.shape[1]):
-        rows_k, targets_k = _rls.weighted_rows(student, targets, sample_weight * gamma[:, k])
+        row_weight = sample_weight * gamma[:, k]
+        rows_k, targets_k = _rls.weighted_rows(student, targets, row_weight)
         rows.append(rows_k)
         weighted_targets.append(targets_k)
+        class_mass[k] = np.bincount(y_indices, weights=row_weight, minlength=n_classes)
     return ComponentRows(
-        tuple(rows), tuple(weighted_targets), sample_weight @ student, float(sample_weight.sum())
+        tuple(rows),
+        tuple(weighted_targets),
+        class_mass,
+        sample_weight @ student,
+        float(sample_weight.sum()),
     )
 
 
@@ -317,7 +331,7 @@ def in_memory_call(model, X, student, y_indices, sample_weight):
             moments = logit_moments(scaled, sample_weight)
             teacher = teacher.with_spread(moments, model.unscented_alpha)
     targets = call_targets(model, teacher, y_indices, scaled)
-    return component_rows(model, student, targets, sample_weight)
+    return component_rows(model, student, targets, y_indices, sample_weight)
 
 
 def learned_positions(y_indices, sample_weight):
@@ -331,7 +345,7 @@ def absorb(previous, model, call, positions, solver):
     ``positions`` are the call's learned classes in ``model.classes``; ``eta`` is
     computed with them counted (Eq. 12). Returns a new :class:`AnalyticState`.
     """
-    components, learned = previous.widened(model.classes)
+    components, class_mass, learned = previous.widened(model.classes)
     learned[positions] = True
     eta = model.eta(int(learned.sum()))
     components = tuple(call.update(k, state, eta, solver) for k, state in enumerate(components))
@@ -339,6 +353,7 @@ def absorb(previous, model, call, positions, solver):
         model.classes,
         learned,
         components,
+        class_mass + call.class_mass,
         previous.projection,
         previous.centers,
         previous.n_calls + 1,

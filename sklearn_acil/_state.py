@@ -59,6 +59,10 @@ class AnalyticState:
         Classes learned (rows of positive weight) so far.
     components : tuple of RLSState
         One state (R or K, and Q of width n_classes) per mixture component.
+    class_mass : ndarray of shape (n_components, n_classes)
+        ``sum w gamma_k`` over the rows of each class learned so far: how much of
+        each class each expert saw (it weights the shared column norms of the
+        mixture's logits).
     projection : transformer or None
         The fitted projection of the student rows.
     centers : ndarray of shape (n_components, n_student_features)
@@ -72,6 +76,7 @@ class AnalyticState:
     classes: np.ndarray
     learned_mask: np.ndarray
     components: tuple
+    class_mass: np.ndarray
     projection: object
     centers: np.ndarray
     n_calls: int
@@ -80,6 +85,7 @@ class AnalyticState:
     def __post_init__(self):
         object.__setattr__(self, "classes", _read_only(self.classes))
         object.__setattr__(self, "learned_mask", _read_only(self.learned_mask))
+        object.__setattr__(self, "class_mass", _read_only(self.class_mass))
         object.__setattr__(self, "centers", _read_only(self.centers))
         object.__setattr__(
             self, "components", tuple(_freeze_component(s) for s in self.components)
@@ -98,17 +104,24 @@ class AnalyticState:
             _rls.initial_state(n_features, len(classes), reg, form) for _ in range(len(centers))
         )
         learned = np.zeros(len(classes), dtype=bool)
-        return cls(classes, learned, components, projection, centers, n_calls=0)
+        class_mass = np.zeros((len(centers), len(classes)))
+        return cls(classes, learned, components, class_mass, projection, centers, n_calls=0)
 
     def widened(self, classes):
-        """Components and learned mask moved to the wider sorted label set ``classes``."""
+        """Components, class mass and learned mask moved to the wider sorted label set.
+
+        Returns new arrays (``components``, ``class_mass``, ``learned``) over
+        ``classes``, which must contain every label of this state.
+        """
         positions = np.searchsorted(classes, self.classes)
         learned = np.zeros(len(classes), dtype=bool)
         learned[positions] = self.learned_mask
+        class_mass = np.zeros((len(self.centers), len(classes)))
+        class_mass[:, positions] = self.class_mass
         components = tuple(
             _rls.reindex_classes(s, positions, len(classes)) for s in self.components
         )
-        return components, learned
+        return components, class_mass, learned
 
     def weights(self):
         """Per-component ``W = R^{-1} Q``, solved on first use and cached."""
@@ -117,19 +130,39 @@ class AnalyticState:
         return self.solved["weights"]
 
     def logit_weights(self):
-        """Per-component columns whose products with a unit row are the cosine logits.
+        """Per-component columns whose products with a unit row are the logits.
 
-        ``W_k`` with each column scaled to unit norm (Eq. 17); a zero column (a
-        class never learned) stays zero.
+        ``W_k[:, c] / n_c`` with one norm per class shared by the experts, the
+        average of the experts' column norms weighted by their mass of the class:
+        ``n_c = sum_k pi_kc ||W_k[:, c]||``, ``pi_kc = m_kc / sum_j m_jc``. See
+        :meth:`logits` for why. A class never learned keeps zero columns.
         """
         if "logit_weights" not in self.solved:
-            self.solved["logit_weights"] = tuple(
-                _unit_columns(weights) for weights in self.weights()
-            )
+            weights = self.weights()
+            column_norms = np.stack([np.linalg.norm(w, axis=0) for w in weights])
+            total_mass = self.class_mass.sum(axis=0)
+            share = self.class_mass / np.where(total_mass > 0, total_mass, 1.0)
+            shared_norms = (share * column_norms).sum(axis=0)
+            shared_norms[shared_norms == 0.0] = 1.0
+            self.solved["logit_weights"] = tuple(w / shared_norms for w in weights)
         return self.solved["logit_weights"]
 
     def logits(self, student, gamma, kappa):
-        """``kappa sum_k gamma_k(x) z @ logit_weights_k``, 0 for classes not learned."""
+        """The mixture's logits, ``kappa sum_k gamma_k(x) z . W_k[:, c] / n_c``.
+
+        With one component ``n_c = ||W[:, c]||`` and this is Eq. 17 exactly. With
+        several, the experts share one norm per class (:meth:`logit_weights`)
+        rather than each normalizing its own columns, so that the sharp limit is
+        right: as the responsibilities become one-hot, a row is scored by its own
+        expert, a class that expert learned gets that expert's cosine logit (its
+        norm is the class's norm, the other experts having no mass of it), and a
+        class it has not seen gets ``z . W_k[:, c] / n_c``, about 0, since its
+        column holds only the expert's tiny share of that class. Normalizing each
+        expert's columns instead rescales such a barely-seen column to unit norm,
+        and it then competes as an equal with the expert's real classes. In the
+        flat limit (equal responsibilities, all experts alike) it is Eq. 17 of the
+        common W again. Classes not learned get 0.
+        """
         logits = np.zeros((student.shape[0], len(self.classes)))
         for k, weights in enumerate(self.logit_weights()):
             logits += gamma[:, k : k + 1] * (student @ weights)
@@ -138,28 +171,22 @@ class AnalyticState:
         return logits
 
 
-def _unit_columns(weights):
-    norms = np.linalg.norm(weights, axis=0)
-    norms[norms == 0.0] = 1.0
-    return weights / norms
-
-
 def merged(first, second, classes, reg, solver):
     """The state that learned the rows of both: R and Q added, the ``reg I`` once.
 
     ``classes`` is the united sorted label set. Both states must share the
     projection and the partition (the caller checks).
     """
-    parts = [state.widened(classes) for state in (first, second)]
-    form = "woodbury" if solver == "woodbury" else "cholesky"
-    components = tuple(
-        _rls.merge_states(mine, theirs, reg, form)
-        for mine, theirs in zip(parts[0][0], parts[1][0])
+    (mine, my_mass, my_learned), (theirs, their_mass, their_learned) = (
+        state.widened(classes) for state in (first, second)
     )
+    form = "woodbury" if solver == "woodbury" else "cholesky"
+    components = tuple(_rls.merge_states(a, b, reg, form) for a, b in zip(mine, theirs))
     return AnalyticState(
         classes,
-        parts[0][1] | parts[1][1],
+        my_learned | their_learned,
         components,
+        my_mass + their_mass,
         first.projection,
         first.centers,
         first.n_calls + second.n_calls,

@@ -54,6 +54,7 @@ from ._call_statistics import (
     student_rows,
     teacher_sums,
 )
+from ._mixture import given_partition
 from ._state import AnalyticState
 from ._targets import l2_rows
 from ._utils import check_call_targets, grow_label_set, rollback_on_error
@@ -110,8 +111,9 @@ def dask_partial_fit(est, X, y, classes=None, sample_weight=None, *, split_every
     ------
     ValueError
         For the input errors ``partial_fit`` reports, and when the call would be
-        the estimator's first and it has a GMM partition (``n_components > 1``)
-        or a projection other than a random projection: K-Means (or PCA...) on
+        the estimator's first and it would fit a GMM partition (``n_components >
+        1`` without a given ``partition``) or a projection other than a random
+        projection: K-Means (or PCA...) on
         all the call's rows is not a reduction over chunks. Make that first call
         in memory with ``est.partial_fit`` (on the first task, or on a computed
         sample of it), then stream the rest with this function.
@@ -121,9 +123,10 @@ def dask_partial_fit(est, X, y, classes=None, sample_weight=None, *, split_every
     A random projection (``GaussianRandomProjection``, ``SparseRandomProjection``)
     is fitted on the first call from the shape of ``X`` alone, as its ``fit``
     does. With ``n_components=1`` the first call's partition center (the weighted
-    mean of the student rows) is reduced with the statistics. The GMM
-    responsibilities of later calls use the frozen partition, so any
-    ``n_components`` works once the estimator is fitted.
+    mean of the student rows) is reduced with the statistics; with a given
+    ``partition`` the first call uses it. The GMM responsibilities of later calls
+    use the frozen partition, so any ``n_components`` works once the estimator is
+    fitted.
 
     Every pass over the chunks reads ``X`` anew (2 passes for one-hot targets, 3
     with the teacher, 4 with unscented targets, the first reading only ``y`` and
@@ -202,13 +205,13 @@ def _check_first_call_is_a_reduction(est):
             "memory (only random projections are fitted from the shape alone). Make "
             "the first call in memory with est.partial_fit, then use dask_partial_fit."
         )
-    if est.n_components > 1:
+    if est.n_components > 1 and est.partition is None:
         raise ValueError(
             f"dask_partial_fit cannot make the first call of an estimator with "
             f"n_components={est.n_components}: that call fits the K-Means partition "
             "on all its rows, which is not a reduction over chunks. Make the first "
-            "call in memory with est.partial_fit (e.g. on the first task), then use "
-            "dask_partial_fit for the later calls."
+            "call in memory with est.partial_fit (e.g. on the first task), or pass a "
+            "partition fitted on a sample (`partition`), then use dask_partial_fit."
         )
 
 
@@ -232,10 +235,13 @@ def _update(est, X, y, classes, sample_weight, reset, split_every):
             projection = clone(est.projection).fit(
                 sparse.csr_matrix((n_rows, n_features), dtype=np.float64)
             )
-        # A single component gives every row responsibility 1 whatever its center
-        # (see _mixture.responsibilities); the real center is reduced below.
         width = student_rows(projection, np.zeros((1, n_features))).shape[1]
-        centers = np.zeros((1, width))
+        if est.partition is not None:
+            centers = given_partition(est.partition, est.n_components, width)
+        else:
+            # A single component gives every row responsibility 1 whatever its
+            # center (see _mixture.responsibilities); the real one is reduced below.
+            centers = np.zeros((1, width))
     else:
         projection, centers = previous.projection, previous.centers
     model = CallModel.for_call(est, classes_, projection, centers)
@@ -250,7 +256,8 @@ def _update(est, X, y, classes, sample_weight, reset, split_every):
     sums = reduce(_component_sums_of_chunk, _add, model, teacher)
 
     if reset:
-        centers = (sums.row_sum / sums.weight)[np.newaxis, :]
+        if est.partition is None:
+            centers = (sums.row_sum / sums.weight)[np.newaxis, :]
         previous = AnalyticState.initial(classes_, projection, centers, est.reg, est.solver)
     est._snapshot = absorb(previous, model, sums, positions, est.solver)
 
@@ -346,5 +353,7 @@ def _logit_moments_of_chunk(X_block, y_block, w_block, teacher):
 def _component_sums_of_chunk(X_block, y_block, w_block, model, teacher):
     X_block, y_block, w_block = _validated_block(X_block, y_block, w_block)
     scaled = None if teacher is None else teacher.scaled_logits(l2_rows(X_block))
-    targets = call_targets(model, teacher, model.label_indices(y_block), scaled)
-    return component_rows(model, model.student_rows(X_block), targets, w_block).sums()
+    y_indices = model.label_indices(y_block)
+    targets = call_targets(model, teacher, y_indices, scaled)
+    student = model.student_rows(X_block)
+    return component_rows(model, student, targets, y_indices, w_block).sums()

@@ -1,11 +1,15 @@
 """AnalyticClassifier: forgetting immunity, solvers, class growth, bad input, persistence."""
 
 import pickle
+import warnings
 
 import joblib
 import numpy as np
 import pytest
+from sklearn.cluster import KMeans
 from sklearn.exceptions import NotFittedError
+from sklearn.frozen import FrozenEstimator
+from sklearn.base import clone
 from sklearn.linear_model import Ridge
 from sklearn.preprocessing import normalize
 from sklearn.random_projection import GaussianRandomProjection
@@ -119,6 +123,7 @@ def test_class_incremental_tasks_equal_joint_ridge():
 
 
 @pytest.mark.parametrize("name", VARIANT_NAMES)
+@pytest.mark.filterwarnings("ignore:The first call has 1 distinct row")
 def test_solvers_agree_on_the_estimator(name):
     X, y = _stream(3)
     weights = {}
@@ -469,3 +474,134 @@ def test_concurrent_predict_sees_the_state_before_or_after_a_call(name):
         assert states == sorted(states)
     # The readers did run during the stream, not only before or after it.
     assert len(set(_matching_state(expected["predict"], got) for got in seen["predict"])) > 2
+
+
+# --- the mixture's logits, its partition ---------------------------------------------
+
+def _hand_logits(est, X, y):
+    """``kappa sum_k gamma_k z . W_k[:, c] / n_c``, ``n_c = sum_k pi_kc ||W_k[:, c]||``."""
+    student = normalize(X if est.projection_ is None else est.projection_.transform(X))
+    temperature = partition_temperature(est.T_base, est.delta, len(est.partition_centers_))
+    gamma = responsibilities(student, est.partition_centers_, temperature)
+    weights = _closed_form(est, X, y, [np.arange(len(y))])
+    onehot = np.eye(len(est.classes_))[np.searchsorted(est.classes_, y)]
+    mass = gamma.T @ onehot  # mass[k, c]: sum of gamma_k over the rows of class c
+    share = mass / mass.sum(axis=0)
+    norms = sum(share[k] * np.linalg.norm(weights[k], axis=0) for k in range(len(weights)))
+    return est.kappa * sum(gamma[:, k : k + 1] * (student @ (w / norms)) for k, w in enumerate(weights))
+
+
+@pytest.mark.parametrize("name, n_components", [("vanilla", 1), ("uacil", 1), ("gmm-acil", 8), ("slam", 3)])
+def test_logits_share_one_norm_per_class_weighted_by_mass(name, n_components):
+    X, y = _stream(23)
+    est = make_variant(name, n_components=n_components, T_base=0.05, random_state=0).fit(X, y)
+    assert np.allclose(est.decision_function(X), _hand_logits(est, X, y), rtol=1e-9, atol=1e-9)
+
+
+def test_single_component_logits_are_equation_17():
+    X, y = _stream(24)
+    est = make_variant("u+h").fit(X, y)
+    (weights,) = _closed_form(est, X, y, [np.arange(len(y))])
+    expected = 16.0 * normalize(X) @ normalize(weights, axis=0)
+    assert np.allclose(est.decision_function(X), expected, rtol=1e-9, atol=1e-12)
+
+
+def _two_regions(seed=25, n_per_class=30):
+    """Classes 0-2 around one direction, 3-5 around the opposite one."""
+    rng = np.random.default_rng(seed)
+    axis = rng.normal(size=12)
+    centers = np.concatenate([axis + 0.5 * rng.normal(size=(3, 12)), -axis + 0.5 * rng.normal(size=(3, 12))])
+    y = np.repeat(np.arange(6), n_per_class)
+    return centers[y] + 0.2 * rng.normal(size=(len(y), 12)), y
+
+
+@pytest.mark.parametrize("targets", ["onehot", "teacher"])
+def test_sharp_mixture_scores_a_row_by_its_own_expert(targets):
+    X, y = _two_regions()
+    # One center per region (the first task alone covers only one region).
+    centers = np.stack([normalize(X)[y < 3].mean(axis=0), normalize(X)[y >= 3].mean(axis=0)])
+    est = AnalyticClassifier(targets=targets, n_components=2, T_base=1e-6, partition=centers)
+    for task in (y < 3, y >= 3):  # one region per task, so each call's teacher is local
+        est.partial_fit(X[task], y[task], classes=np.arange(6))
+    student = normalize(X)
+    gamma = responsibilities(student, est.partition_centers_, partition_temperature(1e-6, 1.0, 2))
+    assert set(np.unique(gamma)) == {0.0, 1.0}  # one-hot: the sharp limit itself
+    own = gamma.argmax(axis=1)
+    region = (y >= 3).astype(int)
+    assert len(set(zip(own, region))) == 2  # each region is one component
+    weights = est._snapshot.weights()
+    logits = est.decision_function(X)
+    for k in range(2):
+        rows, classes = own == k, np.unique(y[own == k])
+        others = np.setdiff1d(np.arange(6), classes)
+        # Its own expert's cosine logits (Eq. 17) for the classes it learned ...
+        expected = 16.0 * student[rows] @ normalize(weights[k][:, classes], axis=0)
+        assert np.allclose(logits[np.ix_(rows, classes)], expected, rtol=1e-9, atol=1e-12)
+        # ... and nothing for the classes only the other expert saw.
+        assert not logits[np.ix_(rows, others)].any()
+        assert np.isin(est.predict(X[rows]), classes).all()
+
+
+def test_small_first_call_warns_once_naming_the_components():
+    X, y = _stream(26)
+    est = make_variant("gmm-acil", random_state=0)
+    with pytest.warns(UserWarning, match="3 distinct row.*has 3 component"):
+        est.partial_fit(X[:3], y[:3], classes=np.arange(N_CLASSES))
+    assert est.partition_centers_.shape == (3, 10)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        est.partial_fit(X[3:], y[3:])
+
+
+@pytest.mark.parametrize("given", ["centers", "kmeans"])
+def test_given_partition_lets_a_stream_start_with_one_row(given):
+    X, y = _stream(27)
+    kmeans = KMeans(8, n_init="auto", random_state=0).fit(normalize(X[:100]))
+    partition = kmeans.cluster_centers_ if given == "centers" else FrozenEstimator(kmeans)
+    est = make_variant("slam", partition=partition)
+    calls = np.array_split(np.arange(len(y)), [1, 2, 40])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for rows in calls:
+            est.partial_fit(X[rows], y[rows], classes=np.arange(N_CLASSES))
+    assert np.array_equal(est.partition_centers_, kmeans.cluster_centers_)
+    for got, want in zip(est._snapshot.weights(), _closed_form(est, X, y, calls)):
+        assert _relative(got, want) < 1e-9
+    # clone keeps the frozen partition, so a clone learns the same model.
+    clone_ = clone(est).fit(X, y)
+    assert np.array_equal(clone_.partition_centers_, kmeans.cluster_centers_)
+
+
+@pytest.mark.parametrize(
+    "partition, match",
+    [
+        (np.zeros((3, 10)), "shape"),
+        (np.zeros((8, 4)), "shape"),
+        (np.full((8, 10), np.nan), "NaN"),
+        (KMeans(8), "unfitted KMeans"),
+    ],
+)
+def test_bad_partition_is_rejected_and_leaves_the_estimator_unfitted(partition, match):
+    X, y = _stream(28)
+    est = make_variant("gmm-acil", partition=partition)
+    with pytest.raises(ValueError, match=match):
+        est.fit(X, y)
+    assert not hasattr(est, "classes_")
+    assert "n_features_in_" not in vars(est)
+
+
+def test_merge_of_mixtures_with_one_given_partition_equals_one_stream():
+    X, y = _stream(29)
+    centers = KMeans(4, n_init="auto", random_state=0).fit(normalize(X)).cluster_centers_
+    calls = [y % 3 == t for t in range(3)]
+    # eta_gmm counts the classes each estimator knows, so it is off for an exact merge.
+    params = dict(n_components=4, partition=centers, gmm_scaling=False)
+    whole = make_variant("g+h", **params)
+    parts = [make_variant("g+h", **params) for _ in range(2)]
+    for t, rows in enumerate(calls):
+        whole.partial_fit(X[rows], y[rows], classes=np.arange(N_CLASSES))
+        parts[min(t, 1)].partial_fit(X[rows], y[rows], classes=np.arange(N_CLASSES))
+    merged = parts[0].merge(parts[1])
+    for got, want in zip(merged._snapshot.weights(), whole._snapshot.weights()):
+        assert _relative(got, want) < 1e-9
+    assert np.allclose(merged.decision_function(X), whole.decision_function(X), rtol=1e-9, atol=1e-9)

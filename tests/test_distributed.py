@@ -10,8 +10,10 @@ from pathlib import Path
 import joblib
 import numpy as np
 import pytest
+from sklearn.cluster import KMeans
 from sklearn.decomposition import PCA
 from sklearn.linear_model import SGDClassifier
+from sklearn.preprocessing import normalize
 from sklearn.random_projection import GaussianRandomProjection
 
 from sklearn_acil import ACILClassifier, SLAMClassifier, make_variant
@@ -202,6 +204,18 @@ def test_first_gmm_call_must_be_in_memory(in_process):
     assert not hasattr(est, "classes_")
     with pytest.raises(ValueError, match="PCA"):
         dask_partial_fit(ACILClassifier(projection=PCA(4)), _dask_rows(X), y)
+
+
+def test_first_mixture_call_with_a_given_partition(in_process):
+    X, y, weights = _stream(11)
+    centers = KMeans(8, n_init="auto", random_state=0).fit(normalize(X[:60])).cluster_centers_
+    in_memory, streamed = (make_variant("slam", partition=centers) for _ in range(2))
+    for t, rows in enumerate(_tasks(y)):
+        classes = np.arange(N_CLASSES) if t == 0 else None
+        in_memory.partial_fit(X[rows], y[rows], classes=classes, sample_weight=weights[rows])
+        dask_partial_fit(streamed, _dask_rows(X[rows]), y[rows], classes, weights[rows])
+    assert np.array_equal(streamed.partition_centers_, centers)
+    _assert_same_model(streamed, in_memory, X)
 
 
 def _fitted():

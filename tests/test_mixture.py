@@ -1,6 +1,7 @@
 """The frozen GMM partition and its responsibilities."""
 
 import numpy as np
+import pytest
 
 from sklearn_acil._mixture import fit_partition, partition_temperature, responsibilities
 
@@ -18,11 +19,13 @@ def test_responsibilities_by_hand():
     assert np.array_equal(responsibilities(X, centers[:1], 0.5), [[1.0]])
 
 
-def test_partition_uses_at_most_the_distinct_rows():
+def test_partition_uses_at_most_the_distinct_rows_and_warns():
     X = np.repeat(np.eye(3), 4, axis=0)
-    centers = fit_partition(X, 8, np.ones(12), random_state=0)
+    with pytest.warns(UserWarning, match="3 distinct row.*n_components=8.*has 3 component"):
+        centers = fit_partition(X, 8, np.ones(12), random_state=0)
     assert centers.shape == (3, 3)
-    one = fit_partition(X[:1], 8, np.ones(1), random_state=0)
+    with pytest.warns(UserWarning, match="has 1 component"):
+        one = fit_partition(X[:1], 8, np.ones(1), random_state=0)
     assert np.array_equal(one, X[:1])
 
 

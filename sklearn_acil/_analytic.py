@@ -90,7 +90,11 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         L2-normalized rows (squared distances lie in [0, 4]); with the defaults
         and 8 components (T_current = 0.09), the largest responsibility of a
         task-1 row of the embedded data set averages about 0.7: localized, with
-        some sharing between neighbouring components.
+        some sharing between neighbouring components. Measured there (benchmark
+        protocol, JL projection to 384, GMM-ACIL) for T_base = 0.001, 0.01, 0.1,
+        1, 10: T01 Seen 71.9, 74.7, 71.3, 71.2, 71.2 and T10 All 42.2, 49.7,
+        48.5, 48.4, 48.4 (Vanilla: 66.6 and 46.6). From 0.1 up the
+        responsibilities are nearly flat.
     delta : float, default=1.0
         Offset ``delta`` of the temperature law.
     partition : array-like of shape (n_components, n_student_features), fitted \

@@ -69,22 +69,6 @@ def onehot_targets(y_indices, n_classes, as_sparse=False):
     return targets
 
 
-def weighted_std(values, sample_weight):
-    """Population (ddof=0) standard deviation over rows, with row weights.
-
-    With unit weights this is ``values.std(axis=0)``; a weight of 2 counts a row
-    twice, as the paper's Eq. 10 does over a call's rows.
-    """
-    mean = np.average(values, axis=0, weights=sample_weight)
-    variance = np.average((values - mean) ** 2, axis=0, weights=sample_weight)
-    return np.sqrt(variance)
-
-
-def unscented_spread(scaled_logits, sample_weight, alpha):
-    """``alpha * std(S, axis=0)``, the perturbation of Eq. 10 (population std)."""
-    return alpha * weighted_std(scaled_logits, sample_weight)
-
-
 def mix_targets(scaled_logits, spread=None):
     """``softmax(S)``, or with a spread the unscented mix of Eq. 11.
 
@@ -98,19 +82,6 @@ def mix_targets(scaled_logits, spread=None):
         + 0.2 * softmax(scaled_logits - spread, axis=1)
     )
     return normalize(mixed, norm="l1", axis=1)
-
-
-def soft_targets(logits, temperature, sample_weight, unscented_alpha=None):
-    """Softmax targets from teacher logits over the call's classes.
-
-    ``S = logits / T`` and ``Y = softmax(S)``; with ``unscented_alpha`` set, the
-    unscented targets of Eq. 10-11: ``S± = S ± alpha * std(S, axis=0)`` and
-    ``Y = l1norm(0.6 softmax(S) + 0.2 softmax(S+) + 0.2 softmax(S-))``.
-    """
-    scaled = logits / temperature
-    if unscented_alpha is None:
-        return mix_targets(scaled)
-    return mix_targets(scaled, unscented_spread(scaled, sample_weight, unscented_alpha))
 
 
 def local_positions(positions, y_indices):

@@ -45,19 +45,6 @@ def teacher_weights(X_normalized, targets, sample_weight, reg):
     return solve_teacher(*teacher_statistics(X_normalized, targets, sample_weight), reg)
 
 
-def teacher_logits(X, y_indices, n_classes, sample_weight, reg, kappa):
-    """Fit the teacher on a call's rows and return its logits on them (Eq. 7-9).
-
-    ``X`` is the teacher's raw input (rows are L2-normalized here), ``y_indices``
-    the rows' positions among the call's ``n_classes`` classes.
-    """
-    X_normalized = l2_rows(X)
-    weights = teacher_weights(
-        X_normalized, onehot_targets(y_indices, n_classes), sample_weight, reg
-    )
-    return cosine_logits(X_normalized, weights, kappa)
-
-
 class TaskSpecialistTeacher(ClassifierMixin, BaseEstimator):
     """Closed-form ridge teacher of one task, the paper's task specialist (Eq. 7-9).
 

@@ -22,8 +22,9 @@ from sklearn_acil import (
     make_variant,
 )
 from sklearn_acil._mixture import partition_temperature, responsibilities
-from sklearn_acil._targets import eta_gmm, eta_hinf, onehot_targets, place_columns, soft_targets
-from sklearn_acil._teacher import teacher_logits
+from scipy.special import softmax
+
+from sklearn_acil._targets import eta_gmm, eta_hinf
 
 N_CLASSES = 12
 
@@ -65,14 +66,11 @@ def _closed_form(est, X, y, calls, weights=None):
     for rows in calls:
         positions = np.searchsorted(classes, y[rows])
         learned |= set(positions.tolist())
+        onehot = np.eye(n_classes)[positions]
         if est.targets == "onehot" and not est.unscented:
-            targets = onehot_targets(positions, n_classes)
+            targets = onehot
         else:
-            call_classes, local = np.unique(positions, return_inverse=True)
-            logits = teacher_logits(X[rows], local, len(call_classes), weights[rows], 0.1, est.kappa)
-            alpha = est.unscented_alpha if est.unscented else None
-            local_targets = soft_targets(logits, est.temperature, weights[rows], alpha)
-            targets = place_columns(local_targets, call_classes, n_classes)
+            targets = _teacher_targets(est, X[rows], onehot, weights[rows])
         eta = 1.0
         if est.gmm_scaling:
             eta *= eta_gmm(len(learned), n_classes)
@@ -84,6 +82,25 @@ def _closed_form(est, X, y, calls, weights=None):
             precision[k] += eta * (Z * w[:, None]).T @ Z
             cross[k] += (Z * w[:, None]).T @ targets
     return [np.linalg.solve(p, q) for p, q in zip(precision, cross)]
+
+
+def _teacher_targets(est, X, onehot, weights):
+    """The call's teacher (Eq. 7-9) and its soft or unscented targets (Eq. 10-11) by hand."""
+    call_classes = np.flatnonzero(onehot[weights > 0].any(axis=0))
+    Z, Y = normalize(X), onehot[:, call_classes]
+    precision = 0.1 * np.eye(Z.shape[1]) + (Z * weights[:, None]).T @ Z
+    precision += 1e-5 * np.trace(precision) / Z.shape[1] * np.eye(Z.shape[1])
+    coef = np.linalg.solve(precision, (Z * weights[:, None]).T @ Y)
+    S = est.kappa * Z @ (coef / np.linalg.norm(coef, axis=0)) / est.temperature
+    local = softmax(S, axis=1)
+    if est.unscented:
+        mean = np.average(S, axis=0, weights=weights)
+        spread = est.unscented_alpha * np.sqrt(np.average((S - mean) ** 2, axis=0, weights=weights))
+        local = 0.6 * local + 0.2 * softmax(S + spread, axis=1) + 0.2 * softmax(S - spread, axis=1)
+        local /= local.sum(axis=1, keepdims=True)
+    targets = np.zeros_like(onehot)
+    targets[:, call_classes] = local
+    return targets
 
 
 @pytest.mark.parametrize("name", VARIANT_NAMES)

@@ -8,12 +8,11 @@ import pytest
 from sklearn_acil._targets import (
     cosine_logits,
     l2_rows,
+    mix_targets,
     eta_gmm,
     eta_hinf,
     onehot_targets,
     place_columns,
-    soft_targets,
-    weighted_std,
 )
 
 
@@ -36,17 +35,17 @@ def test_eta_factors_by_hand():
 
 
 def test_softmax_targets_by_hand():
-    logits = np.array([[16.0, 0.0], [0.0, 16.0]])
-    targets = soft_targets(logits, temperature=2.0, sample_weight=np.ones(2))
+    scaled = np.array([[16.0, 0.0], [0.0, 16.0]]) / 2.0
+    targets = mix_targets(scaled)
     assert targets[0, 0] == pytest.approx(_sigmoid(8.0), rel=1e-14)
     assert targets[1, 1] == pytest.approx(_sigmoid(8.0), rel=1e-14)
 
 
 def test_unscented_targets_by_hand():
-    # S = logits / T; column 0 is (0, 2) with population std 1 (ddof=0; ddof=1
-    # would give sqrt(2)); column 1 is constant, std 0.
-    logits = 2.0 * np.array([[0.0, 1.0], [2.0, 1.0]])
-    targets = soft_targets(logits, temperature=2.0, sample_weight=np.ones(2), unscented_alpha=0.6)
+    # S = (0, 1) and (2, 1): column 0 has population std 1 (ddof=0), column 1 std 0,
+    # so the spread 0.6 * std is (0.6, 0).
+    scaled = np.array([[0.0, 1.0], [2.0, 1.0]])
+    targets = mix_targets(scaled, spread=np.array([0.6, 0.0]))
     # Row 0: S = (0, 1), S+ = (0.6, 1), S- = (-0.6, 1).
     expected_00 = 0.6 * _sigmoid(-1.0) + 0.2 * _sigmoid(-0.4) + 0.2 * _sigmoid(-1.6)
     # Row 1: S = (2, 1), S+ = (2.6, 1), S- = (1.4, 1).
@@ -54,12 +53,6 @@ def test_unscented_targets_by_hand():
     assert targets[0, 0] == pytest.approx(expected_00, rel=1e-14)
     assert targets[1, 0] == pytest.approx(expected_10, rel=1e-14)
     assert np.allclose(targets.sum(axis=1), 1.0)
-
-
-def test_weighted_std_is_population_std_and_counts_weights():
-    values = np.array([[0.0], [2.0], [2.0]])
-    assert weighted_std(values, np.ones(3))[0] == pytest.approx(values.std(ddof=0))
-    assert np.allclose(weighted_std(values[:2], np.array([1.0, 2.0])), weighted_std(values, np.ones(3)))
 
 
 def test_onehot_and_placement():

@@ -4,7 +4,16 @@ import numpy as np
 import pytest
 
 from sklearn_acil import TaskSpecialistTeacher
-from sklearn_acil._teacher import teacher_logits, teacher_weights
+from sklearn_acil._call_statistics import CallTeacher, teacher_sums
+from sklearn_acil._targets import l2_rows
+from sklearn_acil._teacher import teacher_weights
+
+
+def _call_teacher_logits(X, y_indices, n_classes, sample_weight):
+    """The logits of the teacher a call fits (kappa 16, temperature 1: unscaled)."""
+    teacher = CallTeacher(np.arange(n_classes), kappa=16.0, temperature=1.0)
+    teacher = teacher.solved(teacher_sums(teacher, l2_rows(X), y_indices, sample_weight))
+    return teacher.scaled_logits(l2_rows(X))
 
 
 def test_teacher_by_hand():
@@ -13,7 +22,7 @@ def test_teacher_by_hand():
     X = np.eye(2)
     weights = teacher_weights(X, np.eye(2), np.ones(2), reg=0.1)
     assert np.allclose(weights, np.eye(2) / (1.1 + 1.1e-5), rtol=1e-14, atol=0)
-    logits = teacher_logits(3.0 * X, np.array([0, 1]), 2, np.ones(2), reg=0.1, kappa=16.0)
+    logits = _call_teacher_logits(3.0 * X, np.array([0, 1]), 2, np.ones(2))
     assert np.allclose(logits, 16.0 * np.eye(2), rtol=1e-14, atol=0)
 
 
@@ -28,13 +37,13 @@ def test_eps_stable_enters_the_solve():
     assert np.allclose(teacher_weights(X, Y, np.ones(6), reg=0.1), expected, rtol=1e-12, atol=0)
 
 
-def test_public_teacher_matches_array_function():
+def test_public_teacher_is_the_teacher_of_a_call():
     rng = np.random.default_rng(1)
     X = rng.normal(size=(40, 5))
     y = rng.choice(["a", "b", "c"], size=40)
     teacher = TaskSpecialistTeacher().fit(X, y)
     local = np.searchsorted(teacher.classes_, y)
-    expected = teacher_logits(X, local, 3, np.ones(40), reg=0.1, kappa=16.0)
+    expected = _call_teacher_logits(X, local, 3, np.ones(40))
     assert np.allclose(teacher.decision_function(X), expected)
     assert np.array_equal(teacher.predict(X), teacher.classes_[expected.argmax(axis=1)])
 

@@ -35,7 +35,10 @@ from . import _rls
 
 
 def _read_only(array):
-    array = np.asarray(array)
+    # A fresh C-ordered copy (these arrays are small): the state owns it, and a
+    # copy of the state (pickle, deepcopy) is the same state byte for byte,
+    # strides included.
+    array = np.array(array, order="C")
     array.setflags(write=False)
     return array
 

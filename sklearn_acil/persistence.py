@@ -57,9 +57,9 @@ def trusted_types():
     reports for its numpy estimators (the analytic classifiers and their state
     records ``AnalyticState`` and ``RLSState``, the teacher, the alignment
     transformers (training- and test-time), the spatial quantizer and the
-    incremental pipeline). Trusting them means trusting the file
-    to hold this package's estimators; review ``get_untrusted_types`` of a file
-    from elsewhere before loading it.
+    incremental pipeline). Trusting them means trusting the file to hold this
+    package's estimators; review ``get_untrusted_types`` of a file from elsewhere
+    before loading it.
 
     Returns
     -------

@@ -2,7 +2,8 @@
 
 An :class:`AnalyticState` holds everything a fitted ``AnalyticClassifier`` has
 learned: the label set, which classes are learned, one :class:`~._rls.RLSState`
-(R or K, and Q) per mixture component, the fitted projection and the frozen
+(R or K, and Q) per mixture component, each component's mass of each class (the
+weights of the mixture's shared column norms), the fitted projection and the frozen
 partition, and the number of calls. A call never modifies a snapshot: it builds the
 next one from the call's statistics (:func:`._call_statistics.absorb`) and the
 estimator swaps it in by ONE attribute assignment. A reader (``predict`` in another
@@ -19,7 +20,8 @@ Extending the snapshot (a design note for the features built on it):
 * more per-call records (e.g. the statistics of each call, for an exact
   ``unlearn`` of whole calls) are one more tuple field, carried over and extended
   by ``absorb`` and re-indexed by :meth:`AnalyticState.widened` like the
-  components;
+  components; a downdate subtracts from ``class_mass`` what the call added, as
+  from R and Q;
 * both forms of a component are already allowed by :class:`~._rls.RLSState`
   (``precision`` and ``inverse`` may both be set), so a predict-ready state that
   keeps R and K needs no change here; W stays a derived, cached quantity;

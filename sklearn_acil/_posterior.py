@@ -1,0 +1,315 @@
+"""The analytic state read as a Gaussian posterior: remove rows, predictive variance, prior.
+
+The paper reads the recursion of Eq. 16 as Kalman covariance propagation: ``R`` is
+the posterior precision of the weights under the prior precision ``reg * I``, and
+``K = R^{-1}`` their posterior covariance (up to the noise scale). Three exact
+operations follow, each a pure function on arrays here:
+
+* **removing rows** (unlearning): ``R - eta Z^T Z`` and ``Q - Z^T Y``, in the
+  Cholesky form directly and in the Woodbury form with the matrix inversion lemma
+  run backwards (the sign of Eq. 16 flipped). The Gram part ``R - reg I`` of an
+  honest state is a sum of Gram matrices, positive semi-definite; a downdate that
+  breaks that removed rows that were never learned (or removed them twice) and is
+  refused;
+* **predictive variance** ``z^T R^{-1} z`` of a row (the Kalman filter's
+  innovation variance without the noise term), from a Cholesky factor or from K;
+* **changing the prior** ``reg`` after the rows: ``R + (r - reg) I``, or, from one
+  eigendecomposition ``R - reg I = V diag(lambda) V^T``, ``W(r) = V diag(1 / (lambda
+  + r)) V^T Q`` for every candidate ``r`` at once (a matrix product each, no solve).
+
+Nothing here modifies its inputs, so a caller whose operation fails keeps its state.
+"""
+
+import zlib
+
+import numpy as np
+from scipy import linalg
+
+# The Gram part R - reg I may come out of a downdate slightly indefinite by
+# rounding: tolerate eigenvalues down to -(this * reg + its share of the removed trace).
+_GRAM_RTOL = 1e-6
+_TRACE_RTOL = 1e-12
+# Fingerprints project rows on a few fixed directions; the seed fixes them forever
+# so that a fingerprint computed at learning time can be matched much later.
+_FINGERPRINT_SEED = 20120331
+_FINGERPRINT_DIRECTIONS = 2
+#: Length of :func:`call_fingerprint`'s vector.
+FINGERPRINT_SIZE = 3 + _FINGERPRINT_DIRECTIONS
+
+
+class DowndateError(ValueError):
+    """A downdate would leave a Gram matrix that no set of learned rows can have."""
+
+
+# --- removing rows ------------------------------------------------------------------
+
+
+def _gram_tolerance(reg, removed_trace):
+    return _GRAM_RTOL * reg + _TRACE_RTOL * removed_trace
+
+
+def _cholesky_succeeds(matrix):
+    try:
+        linalg.cho_factor(matrix, check_finite=False)
+    except linalg.LinAlgError:
+        return False
+    return True
+
+
+def _refuse_downdate():
+    raise DowndateError(
+        "Removing these rows leaves a precision whose Gram part R - reg*I is not "
+        "positive semi-definite: they (or some of them) were never learned, or were "
+        "already removed. The state is unchanged."
+    )
+
+
+def check_remaining_precision(precision, reg, removed_trace=0.0):
+    """Raise :class:`DowndateError` unless ``precision - reg * I`` is (nearly) PSD.
+
+    ``removed_trace`` is the trace of the Gram term just removed (``eta`` times the
+    sum of the rows' squared norms); rounding in the subtraction scales with it.
+    """
+    shifted = precision.copy()
+    shifted.flat[:: shifted.shape[0] + 1] -= reg - _gram_tolerance(reg, removed_trace)
+    if not _cholesky_succeeds(shifted):
+        _refuse_downdate()
+
+
+def check_remaining_inverse(inverse, reg, removed_trace=0.0):
+    """:func:`check_remaining_precision` for ``K = R^{-1}``: ``R >= s I`` iff ``I - s K >= 0``."""
+    floor = reg - _gram_tolerance(reg, removed_trace)
+    if floor <= 0:
+        return
+    shifted = -floor * inverse
+    shifted.flat[:: shifted.shape[0] + 1] += 1.0
+    if not _cholesky_succeeds(shifted):
+        _refuse_downdate()
+
+
+def downdate_precision(precision, gram, eta, reg):
+    """``R - eta * gram``, the Cholesky form of removing rows (Eq. 15 backwards).
+
+    Parameters
+    ----------
+    precision : ndarray of shape (d, d)
+        R, including ``reg * I``.
+    gram : ndarray of shape (d, d)
+        ``Z^T diag(w) Z`` of the rows to remove.
+    eta : float
+        The Gram factor those rows were learned with (Eq. 14).
+    reg : float
+        The ``reg`` that ``precision`` contains.
+
+    Returns
+    -------
+    precision : ndarray of shape (d, d)
+        The precision without the rows.
+
+    Raises
+    ------
+    DowndateError
+        If ``R - eta gram - reg I`` is not positive semi-definite (to rounding).
+    """
+    downdated = precision - eta * gram
+    check_remaining_precision(downdated, reg, eta * np.trace(gram))
+    return downdated
+
+
+def downdate_inverse(inverse, rows, eta, reg):
+    """``(R - eta Z^T Z)^{-1}`` from ``K = R^{-1}``: Eq. 16 with the sign flipped.
+
+    ``K' = K + eta K Z^T (I_B - eta Z K Z^T)^{-1} Z K``. The B x B capacitance
+    ``I - eta Z K Z^T`` is positive definite exactly when ``R - eta Z^T Z`` is
+    (Sylvester's determinant identity); it is solved through its Cholesky factor.
+
+    Parameters
+    ----------
+    inverse : ndarray of shape (d, d)
+        K, the inverse of a precision that includes ``reg * I``.
+    rows : ndarray of shape (B, d)
+        ``sqrt(w) * Z`` of the rows to remove.
+    eta : float
+        The Gram factor those rows were learned with.
+    reg : float
+        The ``reg`` the precision contains.
+
+    Returns
+    -------
+    inverse : ndarray of shape (d, d)
+        K without the rows (symmetrized).
+
+    Raises
+    ------
+    DowndateError
+        As :func:`downdate_precision`.
+    """
+    k_zt = inverse @ rows.T
+    capacitance = -eta * (rows @ k_zt)
+    capacitance.flat[:: capacitance.shape[0] + 1] += 1.0
+    try:
+        factor = linalg.cho_factor(capacitance, check_finite=False)
+    except linalg.LinAlgError:
+        _refuse_downdate()
+    gain = linalg.cho_solve(factor, k_zt.T, check_finite=False)
+    downdated = inverse + eta * (k_zt @ gain)
+    downdated = (downdated + downdated.T) / 2
+    check_remaining_inverse(downdated, reg, eta * np.einsum("ij,ij->", rows, rows))
+    return downdated
+
+
+def downdate_class_counts(counts, removed, rtol=1e-9):
+    """Per-class learned weight after removing ``removed``; classes emptied become 0.
+
+    Rounding in sums of fractional weights is cleared to exactly 0 (within ``rtol``
+    of what the class held), so that "no row of this class is left" is decidable.
+
+    Raises
+    ------
+    DowndateError
+        If a class would hold negative weight: more of its rows are removed than
+        were learned.
+    """
+    remaining = counts - removed
+    cleared = np.abs(remaining) <= rtol * np.maximum(counts, removed)
+    if np.any(remaining[~cleared] < 0):
+        raise DowndateError(
+            "More weight is removed from some class than it learned: these rows were "
+            "never learned, or were already removed. The state is unchanged."
+        )
+    remaining[cleared] = 0.0
+    return remaining
+
+
+# --- identifying a learned call -----------------------------------------------------
+
+
+def label_codes(labels):
+    """A number in [0, 1) per label, stable across processes, from its string form."""
+    return np.array(
+        [zlib.crc32(str(label).encode()) / 2.0**32 for label in labels], dtype=np.float64
+    )
+
+
+def call_fingerprint(row_sum, class_weights, class_codes):
+    """A few order-independent sums that identify one call's rows and labels.
+
+    ``[sum w, (sum w z) . u_j for fixed random u_j, sum w c, sum w c^2]`` with ``z``
+    the student rows and ``c`` the rows' label codes (:func:`label_codes`), from the
+    call's weighted row sum ``row_sum`` (d,) and its weight per class
+    ``class_weights`` over the classes whose codes are ``class_codes``. Built from
+    sums over rows, so the rows can be passed again in any order, or reduced over
+    chunks; a few floats per call, no rows.
+    """
+    directions = np.random.default_rng(_FINGERPRINT_SEED).standard_normal(
+        (_FINGERPRINT_DIRECTIONS, row_sum.shape[0])
+    )
+    return np.concatenate(
+        [
+            [class_weights.sum()],
+            directions @ row_sum,
+            [class_weights @ class_codes, class_weights @ class_codes**2],
+        ]
+    )
+
+
+def matching_call(fingerprints, fingerprint, rtol=1e-8):
+    """Index of the last recorded fingerprint equal to ``fingerprint`` (to ``rtol``), or None."""
+    for index in range(len(fingerprints) - 1, -1, -1):
+        recorded = fingerprints[index]
+        scale = np.maximum(np.abs(recorded), np.abs(fingerprint)).max()
+        if np.all(np.abs(recorded - fingerprint) <= rtol * scale):
+            return index
+    return None
+
+
+# --- predictive variance ------------------------------------------------------------
+
+
+def predictive_variance(rows, factor=None, inverse=None):
+    """``z^T R^{-1} z`` for every row ``z`` (n_samples,).
+
+    From ``factor``, the upper Cholesky factor ``U`` of ``R = U^T U`` (n d^2 / 2 flops
+    by a triangular solve), or from ``inverse`` = K (n d^2 flops). No d x d
+    factorization or inversion is made here.
+    """
+    if inverse is not None:
+        return np.einsum("ij,ij->i", rows @ inverse, rows)
+    whitened = linalg.solve_triangular(factor, rows.T, trans="T", check_finite=False)
+    return np.einsum("ij,ij->j", whitened, whitened)
+
+
+# --- the prior reg after the rows ---------------------------------------------------
+
+
+def solver_at_reg(precision, inverse, reg_from, reg_to):
+    """What solving ``W`` and the variances at ``reg_to`` needs of one component.
+
+    A stored ``K`` (``inverse``), shifted to ``reg_to`` if needed (one d x d solve);
+    otherwise the upper Cholesky factor of the shifted ``R``. Returns ``(factor,
+    inverse)`` with exactly one of them set.
+    """
+    if inverse is not None and (precision is None or reg_from == reg_to):
+        if reg_from != reg_to:
+            inverse = shift_inverse(inverse, reg_from, reg_to)
+        return None, inverse
+    if reg_from != reg_to:
+        precision = shift_precision(precision, reg_from, reg_to)
+    factor, _ = linalg.cho_factor(precision, lower=False, check_finite=False)
+    return factor, None
+
+
+def solve_at_reg(factor, inverse, cross):
+    """``W = R^{-1} Q`` from :func:`solver_at_reg`'s factor or inverse."""
+    if inverse is not None:
+        return inverse @ cross
+    return linalg.cho_solve((factor, False), cross, check_finite=False)
+
+
+def shift_precision(precision, reg_from, reg_to):
+    """``R + (reg_to - reg_from) I``: the precision of the same rows under another prior."""
+    shifted = precision.copy()
+    shifted.flat[:: shifted.shape[0] + 1] += reg_to - reg_from
+    return shifted
+
+
+def shift_inverse(inverse, reg_from, reg_to):
+    """``(K^{-1} + delta I)^{-1} = (I + delta K)^{-1} K`` with ``delta = reg_to - reg_from``.
+
+    ``I + delta K`` has eigenvalues ``(lambda + reg_to) / (lambda + reg_from)``, so
+    its condition number is at most ``max(reg_to / reg_from, reg_from / reg_to)``.
+    """
+    system = (reg_to - reg_from) * inverse
+    system.flat[:: system.shape[0] + 1] += 1.0
+    shifted = linalg.solve(system, inverse, assume_a="sym", check_finite=False)
+    return (shifted + shifted.T) / 2
+
+
+def gram_spectrum(reg, precision=None, inverse=None):
+    """Eigenvalues and eigenvectors of the Gram part ``G = R - reg I``.
+
+    From ``precision`` (R) or ``inverse`` (K, whose eigenvalues are ``1 / (lambda +
+    reg)``). Eigenvalues are clipped at 0: G is positive semi-definite and rounding
+    must not give a candidate ``r`` a pole.
+
+    Returns
+    -------
+    eigenvalues : ndarray of shape (d,)
+    eigenvectors : ndarray of shape (d, d)
+        Orthonormal columns.
+    """
+    if precision is not None:
+        values, vectors = linalg.eigh(precision, check_finite=False)
+        values = values - reg
+    else:
+        values, vectors = linalg.eigh(inverse, check_finite=False)
+        values = 1.0 / values - reg
+    return np.maximum(values, 0.0), vectors
+
+
+def weights_at_reg(eigenvalues, rotated_cross, reg):
+    """``W(reg)`` in the eigenbasis: ``diag(1 / (lambda + reg)) V^T Q`` (d x C).
+
+    ``V @ weights_at_reg(...)`` is ``(G + reg I)^{-1} Q``.
+    """
+    return rotated_cross / (eigenvalues + reg)[:, np.newaxis]

@@ -6,6 +6,7 @@ from numbers import Integral, Real
 import numpy as np
 from scipy.special import log_softmax, softmax
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context, clone
+from sklearn.metrics import accuracy_score
 from sklearn.utils._param_validation import HasMethods, Interval, StrOptions
 from sklearn.utils.validation import (
     _check_sample_weight,
@@ -18,9 +19,11 @@ from . import _state
 from ._call_statistics import (
     CallModel,
     absorb,
+    check_labels_learned,
     component_responsibilities,
     in_memory_call,
     learned_positions,
+    remove,
     student_rows,
 )
 from ._mixture import fit_partition, given_partition
@@ -46,7 +49,12 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     Parameters
     ----------
     reg : float, default=0.1
-        Ridge regularization lambda (the ``reg * I`` of R).
+        Ridge regularization lambda (the ``reg * I`` of R). It acts when W is
+        solved, not when rows are learned (``KNeighborsClassifier.n_neighbors`` is
+        the precedent): ``set_params(reg=r)`` on a fitted estimator gives the
+        estimator that streamed the same rows with ``reg=r``, in every solver form,
+        and the stream goes on from there. :meth:`select_reg` chooses it on
+        held-out rows.
     targets : {"onehot", "teacher"}, default="onehot"
         Regression targets. ``"onehot"`` is plain ACIL. ``"teacher"`` fits a
         :class:`TaskSpecialistTeacher` (Eq. 7-9, ``reg=0.1``, cosine logits scaled
@@ -135,7 +143,11 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     partition_centers_ : ndarray of shape (n_partitions, n_student_features)
         Centers of the frozen partition (one row when ``n_components=1``).
     n_calls_ : int
-        Number of calls learned (``partial_fit`` calls since the last ``fit``).
+        Number of calls learned (``partial_fit`` calls since the last ``fit``;
+        :meth:`unlearn` does not change it).
+    class_count_ : ndarray of shape (n_classes,)
+        Learned weight of each class (its rows, weighted), less what was unlearned.
+        A class is learned while its count is positive.
     n_features_in_ : int
         Number of features seen in the first call.
     feature_names_in_ : ndarray of shape (n_features_in_,)
@@ -293,7 +305,8 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
                 sample_weight, X, dtype=np.float64, ensure_non_negative=True
             )
             X = X.astype(np.float64, copy=False)
-            previous = None if reset else self._snapshot
+            # reg acts at solve time: a stream goes on from the state it gives.
+            previous = None if reset else self._snapshot.with_reg(self.reg)
             classes_ = grow_label_set(None if reset else previous.classes, classes, y)
             if reset:
                 projection = None if self.projection is None else clone(self.projection).fit(X)
@@ -340,6 +353,10 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     def n_calls_(self):
         return self._fitted_snapshot().n_calls
 
+    @property
+    def class_count_(self):
+        return self._fitted_snapshot().class_counts
+
     def _fitted_snapshot(self):
         try:
             return self.__dict__["_snapshot"]
@@ -356,7 +373,12 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         X = validate_data(self, X, reset=False, dtype=[np.float64, np.float32])
         student = student_rows(snapshot.projection, X.astype(np.float64, copy=False))
         gamma = component_responsibilities(student, snapshot.centers, self.T_base, self.delta)
-        return snapshot, snapshot.logits(student, gamma, self.kappa)
+        return snapshot, snapshot.logits(student, gamma, self.kappa, self.reg)
+
+    def _student_and_responsibilities(self, snapshot, X):
+        X = validate_data(self, X, reset=False, dtype=[np.float64, np.float32])
+        student = student_rows(snapshot.projection, X.astype(np.float64, copy=False))
+        return student, component_responsibilities(student, snapshot.centers, self.T_base, self.delta)
 
     def decision_function(self, X):
         """Cosine logits over the label set (Eq. 17), 0 for classes not learned.
@@ -434,6 +456,191 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         log_proba = np.full_like(logits, -np.inf)
         log_proba[:, learned] = log_softmax(logits[:, learned], axis=1)
         return log_proba
+
+    def unlearn(self, X, y, sample_weight=None):
+        """Remove learned rows: the estimator that never learned them, where exact.
+
+        The rows' contribution is computed as when they were learned (the same
+        projection, frozen partition, responsibilities and targets) and
+        subtracted from R and Q (in the Woodbury form, K is downdated with Eq. 16
+        run backwards), with the ``eta`` they were learned with. No rows are kept
+        for this: a few sums per call (its ``eta`` and a fingerprint) and the
+        learned weight per class.
+
+        What is exact (W to rounding, against never having learned the rows):
+
+        - one-hot targets without ``gmm_scaling``: **any** learned rows, with any
+          part of their weights (``sample_weight``), in any grouping or order;
+        - teacher, unscented and H-infinity variants without ``gmm_scaling``:
+          **whole earlier calls**, passed again with the same labels and weights
+          (in any order): the call's teacher, spread and targets are recomputed
+          from them and come out the same. Rows that do not match one recorded
+          call raise ValueError;
+        - ``gmm_scaling`` (GMM-ACIL, U+G, G+H, SLAM): whole calls too, removed
+          with their recorded ``eta_gmm``. The partition fitted at the first call
+          stays, even if that call is unlearned; later calls keep the
+          ``eta_gmm`` they were learned with, which counted the removed call's
+          classes. So the result equals never having learned the call when it
+          brought no class first learned there, or was the last call; otherwise it
+          is the state with exactly that call's contribution removed, not a
+          re-run of the stream without it.
+
+        Also kept: the projection fitted at the first call, the label set
+        (``classes_``), ``n_calls_``. A class whose learned weight
+        (``class_count_``) reaches zero is no longer learned: it gets logit 0,
+        probability 0 and is never predicted. Rows that were never learned cannot
+        be detected in general; labels never learned, a class count that would go
+        negative, or a Gram part ``R - reg I`` that would stop being positive
+        semi-definite raise ValueError, and the estimator is then unchanged.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            Rows learned before.
+        y : array-like of shape (n_samples,)
+            Their labels.
+        sample_weight : array-like of shape (n_samples,), default=None
+            The weights to remove (for whole calls: those they were learned with).
+
+        Returns
+        -------
+        self : AnalyticClassifier
+            The updated classifier.
+
+        Raises
+        ------
+        ValueError
+            For the refusals above, the input errors ``partial_fit`` reports, and
+            when nothing would be left learned.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from sklearn_acil import ACILClassifier
+        >>> rng = np.random.default_rng(0)
+        >>> y = np.repeat(np.arange(3), 20)
+        >>> X = rng.normal(size=(3, 6))[y] + 0.1 * rng.normal(size=(60, 6))
+        >>> clf = ACILClassifier().fit(X, y).unlearn(X[y == 2], y[y == 2])
+        >>> clf.learned_mask_, clf.class_count_
+        (array([ True,  True, False]), array([20., 20.,  0.]))
+        >>> never = ACILClassifier().fit(X[y < 2], y[y < 2])
+        >>> bool(np.allclose(clf.predict_proba(X)[:, :2], never.predict_proba(X)))
+        True
+        """
+        check_is_fitted(self)
+        with rollback_on_error(self):
+            X, y = validate_data(self, X, y, reset=False, dtype=[np.float64, np.float32])
+            check_call_targets(y)
+            sample_weight = _check_sample_weight(
+                sample_weight, X, dtype=np.float64, ensure_non_negative=True
+            )
+            X = X.astype(np.float64, copy=False)
+            previous = self._snapshot.with_reg(self.reg)
+            check_labels_learned(previous, np.unique(y))
+            model = CallModel.for_call(self, previous.classes, previous.projection, previous.centers)
+            student = student_rows(previous.projection, X)
+            call = in_memory_call(model, X, student, model.label_indices(y), sample_weight)
+            self._snapshot = remove(previous, model, call, self.solver)
+        return self
+
+    def novelty_score(self, X):
+        """Predictive variance ``z^T R^{-1} z`` of each row: higher is more novel.
+
+        The Kalman reading of the state (the paper's Eq. 16): ``R^{-1}`` is the
+        posterior covariance of the weights, and ``z^T R^{-1} z`` the variance of
+        the prediction on the L2-normalized (projected) row ``z``, without the
+        noise term. It lies in ``[0, 1 / reg]``: small in directions the learned
+        rows span, ``1 / reg`` in directions none of them does. With a mixture,
+        the components' variances are combined by responsibility,
+        ``sum_k gamma_k(x) z^T R_k^{-1} z``. It uses the factor (or K) that
+        predictions use, so after a prediction no d x d factorization is made;
+        the cost is n d^2 per component.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            Rows to score.
+
+        Returns
+        -------
+        scores : ndarray of shape (n_samples,)
+            Predictive variances.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from sklearn_acil import ACILClassifier
+        >>> rng = np.random.default_rng(0)
+        >>> X = np.hstack([rng.normal(size=(50, 4)), np.zeros((50, 1))])
+        >>> clf = ACILClassifier(reg=0.1).fit(X, np.arange(50) % 2)
+        >>> far = np.array([[0.0, 0.0, 0.0, 0.0, 1.0]])  # no learned row points there
+        >>> clf.novelty_score(far).round(6), bool(clf.novelty_score(X[:1])[0] < 1)
+        (array([10.]), True)
+        """
+        check_is_fitted(self)
+        snapshot = self._snapshot
+        student, gamma = self._student_and_responsibilities(snapshot, X)
+        return snapshot.predictive_variance(student, gamma, self.reg)
+
+    def select_reg(self, X_val, y_val, regs=None, sample_weight=None):
+        """Choose ``reg`` on held-out rows after learning; set the best one.
+
+        Every candidate is scored by accuracy (as :meth:`score`) on the held-out
+        rows with the W it gives, ``(G + r I)^{-1} Q`` with G the Gram part of
+        each component: one eigendecomposition per component for all candidates,
+        then a matrix product per candidate (no solve). The best candidate is
+        set with ``set_params(reg=...)``; ties go to the first in ``regs``. The
+        held-out rows must not be rows the estimator learned (their accuracy
+        would favour the smallest ``reg``).
+
+        Parameters
+        ----------
+        X_val : array-like of shape (n_samples, n_features)
+            Held-out rows.
+        y_val : array-like of shape (n_samples,)
+            Their labels.
+        regs : array-like of shape (n_candidates,), default=None
+            Positive candidates; None means ``np.logspace(-4, 2, 25)``.
+        sample_weight : array-like of shape (n_samples,), default=None
+            Weights of the held-out rows in the accuracy.
+
+        Returns
+        -------
+        scores : ndarray of shape (n_candidates,)
+            Held-out accuracy of each candidate, in the order of ``regs``.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from sklearn_acil import ACILClassifier
+        >>> rng = np.random.default_rng(0)
+        >>> y = np.repeat(np.arange(4), 40)
+        >>> X = rng.normal(size=(4, 20))[y] + 1.5 * rng.normal(size=(160, 20))
+        >>> clf = ACILClassifier().fit(X[::2], y[::2])
+        >>> scores = clf.select_reg(X[1::2], y[1::2], regs=[1e-3, 1e-1, 10.0])
+        >>> bool(scores.max() == clf.score(X[1::2], y[1::2]))
+        True
+        """
+        check_is_fitted(self)
+        regs = np.logspace(-4, 2, 25) if regs is None else regs
+        regs = np.asarray(regs, dtype=np.float64)
+        if regs.ndim != 1 or regs.size == 0 or not np.all(np.isfinite(regs) & (regs > 0)):
+            raise ValueError(
+                f"regs must be a non-empty 1-D array of positive numbers, got {regs!r}."
+            )
+        snapshot = self._snapshot
+        student, gamma = self._student_and_responsibilities(snapshot, X_val)
+        check_call_targets(y_val)
+        learned = snapshot.learned_mask
+        scores = []
+        for logit_weights in snapshot.reg_path(regs):
+            logits = snapshot.logits(student, gamma, self.kappa, logit_weights=logit_weights)
+            logits[:, ~learned] = -np.inf
+            y_pred = snapshot.classes[np.argmax(logits, axis=1)]
+            scores.append(accuracy_score(y_val, y_pred, sample_weight=sample_weight))
+        scores = np.asarray(scores)
+        self.set_params(reg=float(regs[np.argmax(scores)]))
+        return scores
 
     def merge(self, other):
         """Absorb the state of ``other``, an estimator that learned other rows.

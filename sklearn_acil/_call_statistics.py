@@ -25,6 +25,8 @@ classes marked learned, the call's ``eta`` (Eq. 12-14), each component updated. 
 memory it gets the rows, so that the Woodbury form updates K through B x B systems
 (Eq. 16); from Dask it gets the sums. Both end in one new immutable
 :class:`~._state.AnalyticState`, which the driver assigns in one statement.
+:func:`remove` is its inverse (``unlearn``): the same statistics of rows passed
+again, subtracted with the ``eta`` they were learned with.
 
 What the passes need of the estimator is a :class:`CallModel`: its parameters and
 the fitted maps (projection, partition) of the call, small enough to ship to every
@@ -35,7 +37,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import _rls
+from . import _posterior, _rls
 from ._mixture import partition_temperature, responsibilities
 from ._state import AnalyticState
 from ._targets import (
@@ -266,6 +268,15 @@ class ComponentSums:
         form = _rls.choose_form(state, self.n_rows, solver)
         return _rls.add_statistics(state, self.grams[k], self.crosses[k], eta, form)
 
+    def downdate(self, k, state, eta, reg, solver):
+        """Component ``k``'s state minus these sums, in the form ``solver`` picks."""
+        form = _rls.choose_form(state, self.n_rows, solver)
+        precision = _posterior.downdate_precision(_rls.precision_of(state), self.grams[k], eta, reg)
+        removed = _rls.RLSState(precision=precision, inverse=None, cross=state.cross - self.crosses[k])
+        if form == "woodbury":
+            return _rls.RLSState(precision=None, inverse=_rls.inverse_of(removed), cross=removed.cross)
+        return removed
+
 
 @dataclass(frozen=True)
 class ComponentRows:
@@ -291,6 +302,16 @@ class ComponentRows:
     def update(self, k, state, eta, solver):
         """Component ``k``'s state updated with these rows (Eq. 15 or Eq. 16)."""
         return _rls.update_state(state, self.rows[k], self.targets[k], eta, solver)
+
+    def downdate(self, k, state, eta, reg, solver):
+        """Component ``k``'s state without these rows: Eq. 15 or Eq. 16 backwards."""
+        rows = self.rows[k]
+        cross = state.cross - rows.T @ self.targets[k]
+        if _rls.choose_form(state, rows.shape[0], solver) == "woodbury":
+            inverse = _posterior.downdate_inverse(_rls.inverse_of(state), rows, eta, reg)
+            return _rls.RLSState(precision=None, inverse=inverse, cross=cross)
+        precision = _posterior.downdate_precision(_rls.precision_of(state), rows.T @ rows, eta, reg)
+        return _rls.RLSState(precision=precision, inverse=None, cross=cross)
 
 
 def component_rows(model, student, targets, y_indices, sample_weight):
@@ -357,4 +378,95 @@ def absorb(previous, model, call, positions, solver):
         previous.projection,
         previous.centers,
         previous.n_calls + 1,
+        reg=previous.reg,
+        call_etas=np.append(previous.call_etas, eta),
+        call_fingerprints=np.vstack([previous.call_fingerprints, _fingerprint(model, call)]),
     )
+
+
+def _fingerprint(model, call):
+    return _posterior.call_fingerprint(
+        call.row_sum, call.class_mass.sum(axis=0), _posterior.label_codes(model.classes)
+    )
+
+
+def must_unlearn_whole_calls(model):
+    """Whether only whole calls can be removed exactly.
+
+    With teacher targets a call's targets depend on all its rows (its teacher, the
+    unscented spread); with ``eta_gmm`` its Gram factor is its own. Either way the
+    rows must be passed again as the call had them, to be recognized.
+    """
+    return model.uses_teacher or model.gmm_scaling
+
+
+def check_labels_learned(previous, labels):
+    """Raise :class:`~._posterior.DowndateError` for labels the state never learned."""
+    known = np.isin(labels, previous.classes)
+    if known.all():
+        known[known] = previous.learned_mask[np.searchsorted(previous.classes, labels[known])]
+    if not known.all():
+        raise _posterior.DowndateError(
+            f"Cannot unlearn labels {np.asarray(labels)[~known].tolist()}: they were never "
+            "learned (or are already unlearned). The state is unchanged."
+        )
+
+
+def remove(previous, model, call, solver):
+    """The state without a call's rows: the inverse of :func:`absorb` (``unlearn``).
+
+    ``call`` holds the statistics of the rows to remove, computed as when they were
+    learned (same teacher, targets and responsibilities: ``model.classes`` is the
+    state's label set). They are subtracted with the ``eta`` they were learned
+    with: the recorded one of the matching call when only whole calls can be
+    removed (:func:`must_unlearn_whole_calls`), else the variant's constant
+    ``eta``. Classes left with no learned weight are no longer learned and their Q
+    columns and class mass are set to exactly zero. Raises ValueError if the rows match no
+    recorded call when they must, or if nothing would be left learned, and
+    :class:`~._posterior.DowndateError` if a class or a component's Gram part
+    would go negative; the caller's state is then unchanged.
+    """
+    match = _posterior.matching_call(previous.call_fingerprints, _fingerprint(model, call))
+    if must_unlearn_whole_calls(model):
+        if match is None:
+            raise ValueError(
+                "With teacher targets or gmm_scaling, unlearn removes whole calls: pass "
+                "the rows, labels and sample weights of one earlier partial_fit call, "
+                f"as learned (in any order). These rows match none of the "
+                f"{len(previous.call_etas)} calls in the state."
+            )
+        eta = previous.call_etas[match]
+    else:
+        eta = model.eta(0)  # the same for every call without eta_gmm
+    counts = _posterior.downdate_class_counts(previous.class_counts, call.class_mass.sum(axis=0))
+    learned = counts > 0
+    if not learned.any():
+        raise ValueError(
+            "These rows are all the estimator learned: unlearning them would leave no "
+            "learned class. Start a new estimator instead. The state is unchanged."
+        )
+    components = []
+    for k, state in enumerate(previous.components):
+        state = call.downdate(k, state, eta, previous.reg, solver)
+        cross = state.cross.copy()
+        cross[:, ~learned] = 0.0
+        components.append(_rls.RLSState(precision=state.precision, inverse=state.inverse, cross=cross))
+    kept = np.ones(len(previous.call_etas), dtype=bool)
+    if match is not None:
+        kept[match] = False
+    # Each expert's mass of an emptied class is rounding: make it exactly 0.
+    class_mass = previous.class_mass - call.class_mass
+    class_mass[:, ~learned] = 0.0
+    return AnalyticState(
+        previous.classes,
+        learned,
+        tuple(components),
+        class_mass,
+        previous.projection,
+        previous.centers,
+        previous.n_calls,
+        reg=previous.reg,
+        call_etas=previous.call_etas[kept],
+        call_fingerprints=previous.call_fingerprints[kept],
+    )
+

@@ -17,23 +17,24 @@ the cache of the snapshot it read, never put an old W into a newer state's cache
 
 Extending the snapshot (a design note for the features built on it):
 
-* more per-call records (e.g. the statistics of each call, for an exact
-  ``unlearn`` of whole calls) are one more tuple field, carried over and extended
-  by ``absorb`` and re-indexed by :meth:`AnalyticState.widened` like the
-  components; a downdate subtracts from ``class_mass`` what the call added, as
-  from R and Q;
 * both forms of a component are already allowed by :class:`~._rls.RLSState`
   (``precision`` and ``inverse`` may both be set), so a predict-ready state that
-  keeps R and K needs no change here; W stays a derived, cached quantity;
-* a regularizer applied at solve time changes only how ``weights`` are solved from
-  the stored sums, and keys the cache by it.
+  keeps R and K needs no change here; W stays a derived, cached quantity.
+
+For unlearning (:func:`._call_statistics.remove`) a snapshot also keeps, per call
+still in it, its ``eta`` and a fingerprint of a few sums (O(calls) floats, no
+rows); ``class_mass`` gives the learned weight of each class. ``reg`` is the
+regularizer the components contain; the estimator's ``reg`` acts at solve time:
+``weights(reg)`` and the other derived quantities shift the components to it (and
+key the cache by it), and the next call rebases the snapshot with
+:meth:`AnalyticState.with_reg`.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import _rls
+from . import _posterior, _rls
 
 
 def _read_only(array):
@@ -73,7 +74,13 @@ class AnalyticState:
     centers : ndarray of shape (n_components, n_student_features)
         The frozen partition.
     n_calls : int
-        Calls learned.
+        Calls learned (``unlearn`` does not change it).
+    reg : float
+        The ``reg * I`` that every component's R contains.
+    call_etas : ndarray of shape (n_records,)
+        The Gram factor ``eta`` each call still in the state was learned with.
+    call_fingerprints : ndarray of shape (n_records, n_sums)
+        Each such call's :func:`~._posterior.call_fingerprint`.
     solved : dict
         Cache of quantities derived from this state alone (filled on first use).
     """
@@ -85,13 +92,14 @@ class AnalyticState:
     projection: object
     centers: np.ndarray
     n_calls: int
+    reg: float
+    call_etas: np.ndarray
+    call_fingerprints: np.ndarray
     solved: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "classes", _read_only(self.classes))
-        object.__setattr__(self, "learned_mask", _read_only(self.learned_mask))
-        object.__setattr__(self, "class_mass", _read_only(self.class_mass))
-        object.__setattr__(self, "centers", _read_only(self.centers))
+        for name in ("classes", "learned_mask", "class_mass", "centers", "call_etas", "call_fingerprints"):
+            object.__setattr__(self, name, _read_only(getattr(self, name)))
         object.__setattr__(
             self, "components", tuple(_freeze_component(s) for s in self.components)
         )
@@ -110,7 +118,16 @@ class AnalyticState:
         )
         learned = np.zeros(len(classes), dtype=bool)
         class_mass = np.zeros((len(centers), len(classes)))
-        return cls(classes, learned, components, class_mass, projection, centers, n_calls=0)
+        return cls(
+            classes, learned, components, class_mass, projection, centers, n_calls=0,
+            reg=float(reg), call_etas=np.zeros(0),
+            call_fingerprints=np.zeros((0, _posterior.FINGERPRINT_SIZE)),
+        )
+
+    @property
+    def class_counts(self):
+        """Learned weight of each class: its rows' weights (responsibilities sum to 1)."""
+        return self.class_mass.sum(axis=0)
 
     def widened(self, classes):
         """Components, class mass and learned mask moved to the wider sorted label set.
@@ -128,13 +145,73 @@ class AnalyticState:
         )
         return components, class_mass, learned
 
-    def weights(self):
-        """Per-component ``W = R^{-1} Q``, solved on first use and cached."""
-        if "weights" not in self.solved:
-            self.solved["weights"] = tuple(_rls.solve_weights(s) for s in self.components)
-        return self.solved["weights"]
+    def with_reg(self, reg):
+        """This state with ``reg * I`` in place of ``self.reg * I`` in every R.
 
-    def logit_weights(self):
+        The state that streaming the same rows with ``reg`` would have given; one
+        d x d solve per component in the Woodbury form, a diagonal shift otherwise.
+        """
+        if reg == self.reg:
+            return self
+        components = tuple(
+            _rls.RLSState(
+                precision=None if s.precision is None else _posterior.shift_precision(s.precision, self.reg, reg),
+                inverse=None if s.inverse is None else _posterior.shift_inverse(s.inverse, self.reg, reg),
+                cross=s.cross,
+            )
+            for s in self.components
+        )
+        return replace(self, components=components, reg=float(reg), solved={})
+
+    def _solvers(self, reg):
+        """Per component a Cholesky factor or K of ``R`` at ``reg`` (cached)."""
+        key = _cache_key("solvers", reg)
+        if key not in self.solved:
+            self.solved[key] = tuple(
+                _posterior.solver_at_reg(s.precision, s.inverse, self.reg, reg) for s in self.components
+            )
+        return self.solved[key]
+
+    def weights(self, reg=None):
+        """Per-component ``W = (G + reg I)^{-1} Q``, solved on first use and cached.
+
+        ``reg`` defaults to the one the components contain.
+        """
+        reg = self.reg if reg is None else float(reg)
+        key = _cache_key("weights", reg)
+        if key not in self.solved:
+            self.solved[key] = tuple(
+                _posterior.solve_at_reg(factor, inverse, s.cross)
+                for (factor, inverse), s in zip(self._solvers(reg), self.components)
+            )
+        return self.solved[key]
+
+    def reg_path(self, regs):
+        """Per candidate in ``regs``, the per-component logit weights at that reg.
+
+        One eigendecomposition of each component's Gram part for all candidates,
+        then a d x d by d x C product per candidate and component.
+        """
+        spectra = []
+        for s in self.components:
+            eigenvalues, vectors = _posterior.gram_spectrum(self.reg, s.precision, s.inverse)
+            spectra.append((eigenvalues, vectors, vectors.T @ s.cross))
+        for reg in regs:
+            weights = [
+                vectors @ _posterior.weights_at_reg(eigenvalues, rotated, reg)
+                for eigenvalues, vectors, rotated in spectra
+            ]
+            yield _shared_norm_columns(weights, self.class_mass)
+
+    def predictive_variance(self, student, gamma, reg=None):
+        """``sum_k gamma_k(x) z^T R_k^{-1} z`` at ``reg``: n d^2 per component."""
+        reg = self.reg if reg is None else float(reg)
+        variance = np.zeros(student.shape[0])
+        for k, (factor, inverse) in enumerate(self._solvers(reg)):
+            variance += gamma[:, k] * _posterior.predictive_variance(student, factor, inverse)
+        return variance
+
+    def logit_weights(self, reg=None):
         """Per-component columns whose products with a unit row are the logits.
 
         ``W_k[:, c] / n_c`` with one norm per class shared by the experts, the
@@ -142,17 +219,13 @@ class AnalyticState:
         ``n_c = sum_k pi_kc ||W_k[:, c]||``, ``pi_kc = m_kc / sum_j m_jc``. See
         :meth:`logits` for why. A class never learned keeps zero columns.
         """
-        if "logit_weights" not in self.solved:
-            weights = self.weights()
-            column_norms = np.stack([np.linalg.norm(w, axis=0) for w in weights])
-            total_mass = self.class_mass.sum(axis=0)
-            share = self.class_mass / np.where(total_mass > 0, total_mass, 1.0)
-            shared_norms = (share * column_norms).sum(axis=0)
-            shared_norms[shared_norms == 0.0] = 1.0
-            self.solved["logit_weights"] = tuple(w / shared_norms for w in weights)
-        return self.solved["logit_weights"]
+        reg = self.reg if reg is None else float(reg)
+        key = _cache_key("logit_weights", reg)
+        if key not in self.solved:
+            self.solved[key] = _shared_norm_columns(self.weights(reg), self.class_mass)
+        return self.solved[key]
 
-    def logits(self, student, gamma, kappa):
+    def logits(self, student, gamma, kappa, reg=None, logit_weights=None):
         """The mixture's logits, ``kappa sum_k gamma_k(x) z . W_k[:, c] / n_c``.
 
         With one component ``n_c = ||W[:, c]||`` and this is Eq. 17 exactly. With
@@ -167,13 +240,33 @@ class AnalyticState:
         and it then competes as an equal with the expert's real classes. In the
         flat limit (equal responsibilities, all experts alike) it is Eq. 17 of the
         common W again. Classes not learned get 0.
+
+        The weights are those at ``reg``, or the given per-component
+        ``logit_weights`` (:meth:`reg_path`).
         """
+        if logit_weights is None:
+            logit_weights = self.logit_weights(reg)
         logits = np.zeros((student.shape[0], len(self.classes)))
-        for k, weights in enumerate(self.logit_weights()):
+        for k, weights in enumerate(logit_weights):
             logits += gamma[:, k : k + 1] * (student @ weights)
         logits *= kappa
         logits[:, ~self.learned_mask] = 0.0
         return logits
+
+
+def _shared_norm_columns(weights, class_mass):
+    """``W_k[:, c] / n_c`` with the mass-weighted shared norms of :meth:`AnalyticState.logit_weights`."""
+    column_norms = np.stack([np.linalg.norm(w, axis=0) for w in weights])
+    total_mass = class_mass.sum(axis=0)
+    share = class_mass / np.where(total_mass > 0, total_mass, 1.0)
+    shared_norms = (share * column_norms).sum(axis=0)
+    shared_norms[shared_norms == 0.0] = 1.0
+    return tuple(w / shared_norms for w in weights)
+
+
+def _cache_key(name, reg):
+    # String keys: skops serializes dict keys as JSON.
+    return f"{name}@reg={reg!r}"
 
 
 def merged(first, second, classes, reg, solver):
@@ -182,6 +275,7 @@ def merged(first, second, classes, reg, solver):
     ``classes`` is the united sorted label set. Both states must share the
     projection and the partition (the caller checks).
     """
+    first, second = first.with_reg(reg), second.with_reg(reg)
     (mine, my_mass, my_learned), (theirs, their_mass, their_learned) = (
         state.widened(classes) for state in (first, second)
     )
@@ -195,4 +289,7 @@ def merged(first, second, classes, reg, solver):
         first.projection,
         first.centers,
         first.n_calls + second.n_calls,
+        reg=float(reg),
+        call_etas=np.concatenate([first.call_etas, second.call_etas]),
+        call_fingerprints=np.vstack([first.call_fingerprints, second.call_fingerprints]),
     )

@@ -20,6 +20,9 @@ validation and the tree reduction of its passes, each a pass over the chunks:
    responsibilities row by row, then taken by the estimator with the same
    ``absorb`` step as ``partial_fit``.
 
+:func:`dask_unlearn` makes the same passes over rows learned before and removes
+them with the ``remove`` step of ``unlearn``.
+
 Every pass reads ``X`` again, so nothing larger than a chunk is held anywhere; when
 ``X`` is expensive to compute and fits in the cluster's memory, ``X.persist()`` it
 first.
@@ -40,6 +43,7 @@ from sklearn.utils.validation import (
     _check_sample_weight,
     _is_fitted,
     check_array,
+    check_is_fitted,
     check_consistent_length,
     validate_data,
 )
@@ -49,8 +53,10 @@ from ._call_statistics import (
     CallModel,
     absorb,
     call_targets,
+    check_labels_learned,
     component_rows,
     logit_moments,
+    remove,
     student_rows,
     teacher_sums,
 )
@@ -67,7 +73,7 @@ except ImportError as error:  # pragma: no cover - depends on the environment
         "sklearn_acil.distributed needs Dask: pip install 'sklearn-acil[distributed]'."
     ) from error
 
-__all__ = ["dask_partial_fit"]
+__all__ = ["dask_partial_fit", "dask_unlearn"]
 
 # Random projections are fitted from the shape of X alone (scikit-learn documents
 # that "only the shape is used"), so the first call can fit them without the rows.
@@ -166,6 +172,61 @@ def dask_partial_fit(est, X, y, classes=None, sample_weight=None, *, split_every
     return est
 
 
+def dask_unlearn(est, X, y, sample_weight=None, *, split_every=8):
+    """Unlearn rows given as row-chunked Dask arrays, as ``est.unlearn`` would.
+
+    The rows' statistics are computed and reduced as in :func:`dask_partial_fit`
+    and subtracted from the state in one step; the result equals
+    ``est.unlearn(X.compute(), y.compute(), sample_weight.compute())`` up to
+    rounding, with the same exactness and the same refusals (see
+    :meth:`AnalyticClassifier.unlearn`). All-or-nothing: if it fails, ``est`` is
+    left exactly as it was.
+
+    Parameters
+    ----------
+    est : AnalyticClassifier
+        A fitted estimator, updated in place.
+    X : dask.array.Array of shape (n_samples, n_features)
+        Rows learned before, chunked along rows.
+    y : dask.array.Array or array-like of shape (n_samples,)
+        Their labels.
+    sample_weight : dask.array.Array or array-like of shape (n_samples,), default=None
+        The weights to remove (those they were learned with, or less).
+    split_every : int, default=8
+        Fan-in of the tree reduction.
+
+    Returns
+    -------
+    est : AnalyticClassifier
+        The updated estimator.
+
+    Examples
+    --------
+    >>> import dask.array as da
+    >>> import numpy as np
+    >>> from sklearn_acil import ACILClassifier
+    >>> from sklearn_acil.distributed import dask_unlearn
+    >>> rng = np.random.default_rng(0)
+    >>> y = rng.integers(0, 3, size=300)
+    >>> X = rng.normal(size=(3, 5))[y] + 0.1 * rng.normal(size=(300, 5))
+    >>> clf = ACILClassifier().partial_fit(X, y)
+    >>> clf = dask_unlearn(clf, da.from_array(X[y == 2], chunks=40), y[y == 2])
+    >>> clf.learned_mask_
+    array([ True,  True, False])
+    """
+    if not isinstance(est, AnalyticClassifier):
+        raise TypeError(f"dask_unlearn updates an AnalyticClassifier, got {type(est).__name__}.")
+    if not isinstance(split_every, Integral) or split_every < 2:
+        raise ValueError(f"split_every must be an integer >= 2, got {split_every!r}.")
+    check_is_fitted(est)
+    est._validate_params()
+    X, y, sample_weight = _row_chunked(X, y, sample_weight)
+    with rollback_on_error(est):
+        validate_data(est, np.zeros((min(X.shape[0], 1),) + X.shape[1:]), reset=False)
+        _update(est, X, y, None, sample_weight, False, split_every, unlearn=True)
+    return est
+
+
 def _row_chunked(X, y, sample_weight):
     """``X`` as one column chunk, ``y`` and ``sample_weight`` on its row chunks."""
     if not isinstance(X, da.Array):
@@ -215,8 +276,11 @@ def _check_first_call_is_a_reduction(est):
         )
 
 
-def _update(est, X, y, classes, sample_weight, reset, split_every):
-    """The body of one call: reductions of the call's statistics, then one absorb."""
+def _update(est, X, y, classes, sample_weight, reset, split_every, unlearn=False):
+    """The body of one call: reductions of the call's statistics, then one absorb.
+
+    With ``unlearn``, the rows' statistics are removed instead (``remove``).
+    """
     n_rows, n_features = X.shape
     reduce = _tree_reducer(_blocks(X, y, sample_weight), split_every)
 
@@ -224,7 +288,10 @@ def _update(est, X, y, classes, sample_weight, reset, split_every):
     check_call_targets(labels["all"])
     if labels["positive"].size == 0:
         raise ValueError("Sample weights must contain at least one non-zero number.")
-    previous = None if reset else est._snapshot
+    # reg acts at solve time: a call goes on from the state it gives.
+    previous = None if reset else est._snapshot.with_reg(est.reg)
+    if unlearn:
+        check_labels_learned(previous, labels["all"])
     classes_ = grow_label_set(None if reset else previous.classes, classes, labels["all"])
     positions = np.searchsorted(classes_, labels["positive"])
 
@@ -259,7 +326,10 @@ def _update(est, X, y, classes, sample_weight, reset, split_every):
         if est.partition is None:
             centers = (sums.row_sum / sums.weight)[np.newaxis, :]
         previous = AnalyticState.initial(classes_, projection, centers, est.reg, est.solver)
-    est._snapshot = absorb(previous, model, sums, positions, est.solver)
+    if unlearn:
+        est._snapshot = remove(previous, model, sums, est.solver)
+    else:
+        est._snapshot = absorb(previous, model, sums, positions, est.solver)
 
 
 # --- the Dask side: chunk tasks and their tree reduction ---------------------------

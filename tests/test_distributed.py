@@ -1,6 +1,7 @@
 """dask_partial_fit: one call from Dask chunks equals one in-memory partial_fit."""
 
 import logging
+import pickle
 import re
 import subprocess
 import sys
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 from sklearn.cluster import KMeans
 from sklearn.decomposition import PCA
+from sklearn.exceptions import NotFittedError
 from sklearn.linear_model import SGDClassifier
 from sklearn.preprocessing import normalize
 from sklearn.random_projection import GaussianRandomProjection
@@ -22,7 +24,7 @@ dask = pytest.importorskip("dask")
 da = pytest.importorskip("dask.array")
 distributed = pytest.importorskip("distributed")
 
-from sklearn_acil.distributed import dask_partial_fit  # noqa: E402
+from sklearn_acil.distributed import dask_partial_fit, dask_unlearn  # noqa: E402
 
 N_CLASSES = 10
 N_FEATURES = 12
@@ -286,3 +288,59 @@ def test_readme_cluster_example_runs(capsys):
     example = re.findall(r"```python\n(.*?)```", section, flags=re.S)[0]
     exec(compile(example, "README.md", "exec"), {"__name__": "__main__"})
     assert 0.8 < float(capsys.readouterr().out.split()[-1]) <= 1.0
+
+
+@pytest.mark.parametrize("name", ["acil", "uacil", "slam"])
+def test_dask_unlearn_equals_unlearn_in_memory(in_process, name):
+    X, y, weights = _stream(2)
+    tasks = _tasks(y)
+
+    def make():
+        return ACILClassifier() if name == "acil" else make_variant(name, random_state=0)
+
+    in_memory, streamed = make(), make()
+    for est in (in_memory, streamed):
+        for rows in tasks:
+            est.partial_fit(X[rows], y[rows], classes=np.arange(N_CLASSES), sample_weight=weights[rows])
+    if name == "acil":
+        # One-hot targets: any learned rows, any part of their weights.
+        rows = np.flatnonzero(weights > 0)[::3]
+        removed = np.minimum(weights[rows], 1.0)
+    else:
+        rows = np.flatnonzero(tasks[1])
+        removed = weights[rows]
+    in_memory.unlearn(X[rows], y[rows], sample_weight=removed)
+    dask_unlearn(streamed, _dask_rows(X[rows]), da.from_array(y[rows], chunks=40), removed)
+    _assert_same_model(streamed, in_memory, X)
+
+
+def test_dask_unlearn_runs_on_the_cluster_and_equals_never_learning(client):
+    X, y, _ = _stream(3)
+    tasks = _tasks(y)
+    est = make_variant("u+h")
+    for rows in tasks:
+        est.partial_fit(X[rows], y[rows], classes=np.arange(N_CLASSES))
+    dask_unlearn(est, _dask_rows(X[tasks[0]]), y[tasks[0]])
+    never = make_variant("u+h")
+    for rows in tasks[1:]:
+        never.partial_fit(X[rows], y[rows], classes=np.arange(N_CLASSES))
+    for mine, theirs in zip(est._snapshot.weights(), never._snapshot.weights(), strict=True):
+        assert _relative(mine, theirs) < 1e-9
+    assert not est.learned_mask_[np.unique(y[tasks[0]])].any()
+
+
+def test_failed_dask_unlearn_changes_nothing(in_process):
+    X, y, _ = _stream(4)
+    tasks = _tasks(y)
+    est = make_variant("vanilla")
+    for rows in tasks:
+        est.partial_fit(X[rows], y[rows], classes=np.arange(N_CLASSES))
+    before = pickle.dumps(est)
+    part = np.flatnonzero(tasks[1])[:-2]
+    with pytest.raises(ValueError, match="whole calls"):
+        dask_unlearn(est, _dask_rows(X[part]), y[part])
+    with pytest.raises(ValueError, match="never learned"):
+        dask_unlearn(est, _dask_rows(X[:5]), np.full(5, 99))
+    assert pickle.dumps(est) == before
+    with pytest.raises(NotFittedError):
+        dask_unlearn(ACILClassifier(), _dask_rows(X), y)

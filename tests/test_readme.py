@@ -19,3 +19,12 @@ def test_readme_streaming_example_runs(capsys):
     lines = capsys.readouterr().out.strip().splitlines()
     assert [line.split()[0] for line in lines] == ["1", "2", "3", "4"]
     assert all(0.5 < float(line.split()[1]) <= 1.0 for line in lines)
+
+
+def test_readme_unlearning_example_runs(capsys):
+    examples = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    (example,) = [block for block in examples if "clf.unlearn(" in block]
+    exec(compile(example, str(README), "exec"), {})
+    agreement, chosen = capsys.readouterr().out.strip().splitlines()
+    assert float(agreement) == 1.0
+    assert len(chosen.split()) == 2

@@ -469,4 +469,3 @@ def remove(previous, model, call, solver):
         call_etas=previous.call_etas[kept],
         call_fingerprints=previous.call_fingerprints[kept],
     )
-

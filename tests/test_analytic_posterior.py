@@ -124,11 +124,12 @@ def test_reg_change_keeps_the_learned_statistics():
     np.testing.assert_allclose(est.set_params(reg=0.1).decision_function(X), before, rtol=1e-10, atol=1e-12)
 
 
+@pytest.mark.parametrize("solver", SOLVERS)
 @pytest.mark.parametrize("name", ["acil", "vanilla", "slam"])
-def test_select_reg_scores_every_candidate_as_set_params_would(name):
+def test_select_reg_scores_every_candidate_as_set_params_would(name, solver):
     X, y = _stream()
     X_val, y_val = _stream(seed=3, n_rows=120)
-    est = (ACILClassifier() if name == "acil" else make_variant(name, random_state=0))
+    est = ACILClassifier(solver=solver) if name == "acil" else make_variant(name, solver=solver, random_state=0)
     est = _learn(est, X, y, _tasks(y)[:3])
     regs = np.logspace(-4, 2, 9)
     expected = []

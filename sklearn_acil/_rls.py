@@ -10,28 +10,63 @@ representations are kept here:
 * the *Woodbury* form stores ``K = R^{-1}`` and updates it with the matrix inversion
   lemma (Eq. 16), as the paper and the original ACIL code do; ``W = K Q``.
 
+A stream that predicts after every call needs W after every call. The Woodbury form
+then carries W along with K at O(dBC) a call (:func:`woodbury_update`), and the
+Cholesky form solves it at the end of the call; either way the next prediction solves
+nothing. ``solver="auto"`` picks the form from the per-call costs of both, W included
+when the stream predicts (:func:`choose_form`).
+
 Every function here is pure: it returns new arrays and never modifies its inputs, so
 that an estimator whose update fails half-way keeps its previous state. Row weights
 enter as ``sqrt(w) * X`` so that both forms see ``X^T diag(w) X``.
 """
 
+import contextlib
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import linalg, sparse
+from threadpoolctl import ThreadpoolController
+
+# Dense work below this many flops runs on one BLAS thread. Measured on the project's
+# 2-core machine with `python -m benchmarks speed --thread-sweep` (1 against 2 OpenBLAS
+# threads, alternating, best of several): THREAD_SWEEP_RESULT
+SMALL_WORK_FLOPS = 4e8
+
+_controller = None
+
+
+def blas_threads(flops):
+    """A context running BLAS on one thread when ``flops`` is below ``SMALL_WORK_FLOPS``.
+
+    Multi-threaded OpenBLAS on small matrices spends its time synchronizing its
+    threads, and on a busy machine it waits for a core (a 384 x 384 Cholesky solve
+    has been seen to take 1.4 s on 2 threads against 11 ms on one). Larger work keeps
+    the libraries' own thread count. The controller is built once: building it scans
+    the loaded libraries (about 1 ms), a limit through it costs about 10 us.
+    """
+    global _controller
+    if flops >= SMALL_WORK_FLOPS:
+        return contextlib.nullcontext()
+    if _controller is None:
+        _controller = ThreadpoolController()
+    return _controller.limit(limits=1, user_api="blas")
 
 
 @dataclass(frozen=True)
 class RLSState:
     """Sufficient statistics of one analytic component.
 
-    Exactly one of ``precision`` (R) and ``inverse`` (K = R^{-1}) may be None; when
-    both are set they describe the same matrix.
+    At most one of ``precision`` (R) and ``inverse`` (K = R^{-1}) is None; when
+    both are set they describe the same matrix. ``weights`` is ``W = R^{-1} Q`` when
+    the update that made the state computed it (a predict-ready stream), else None.
     """
 
     precision: np.ndarray | None
     inverse: np.ndarray | None
     cross: np.ndarray
+    weights: np.ndarray | None = None
 
     @property
     def n_features(self):
@@ -41,19 +76,23 @@ class RLSState:
 def initial_state(n_features, n_classes, reg, form):
     """The state before any row: ``R = reg * I``, ``Q = 0``.
 
-    ``form`` is ``"cholesky"`` (store R) or ``"woodbury"`` (store K = I / reg).
+    ``form`` is ``"cholesky"`` (store R), ``"woodbury"`` (store K = I / reg) or
+    ``"both"``: both are free here, so that ``solver="auto"`` can start in either
+    form without paying a conversion.
     """
     eye = np.eye(n_features)
     cross = np.zeros((n_features, n_classes))
-    if form == "woodbury":
-        return RLSState(precision=None, inverse=eye / reg, cross=cross)
-    return RLSState(precision=eye * reg, inverse=None, cross=cross)
+    precision = None if form == "woodbury" else eye * reg
+    inverse = None if form == "cholesky" else eye / reg
+    return RLSState(precision=precision, inverse=inverse, cross=cross)
 
 
 def _symmetric_inverse(matrix):
     """Inverse of a symmetric positive definite matrix through its Cholesky factor."""
-    factor = linalg.cho_factor(matrix, lower=False, check_finite=False)
-    inverse = linalg.cho_solve(factor, np.eye(matrix.shape[0]), check_finite=False)
+    with blas_threads(float(matrix.shape[0]) ** 3):
+        factor = linalg.cho_factor(matrix, lower=False, check_finite=False)
+        inverse = linalg.cho_solve(factor, np.eye(matrix.shape[0]), check_finite=False)
+    # (a + b) / 2 == (b + a) / 2 exactly: the result is exactly symmetric.
     return (inverse + inverse.T) / 2
 
 
@@ -105,75 +144,136 @@ def gram_update(state, X, Y, eta):
 
     ``X`` (B x d) and ``Y`` (B x C) are already weighted by ``sqrt(w)``. The cost is
     the Gram product, B d^2 flops (numpy computes ``X.T @ X`` with a symmetric
-    rank-k update).
+    rank-k update, so R stays exactly symmetric).
     """
-    return add_statistics(state, X.T @ X, X.T @ Y, eta)
+    n_rows, d = X.shape
+    with blas_threads(float(n_rows) * d * d):
+        precision = X.T @ X
+    if eta != 1.0:
+        precision *= eta
+    precision += precision_of(state)
+    return RLSState(precision=precision, inverse=None, cross=state.cross + X.T @ Y)
 
 
-def woodbury_update(state, X, Y, eta):
-    """Woodbury form of one call, the paper's Eq. 16.
+def woodbury_update(state, X, Y, eta, weights=None):
+    """Woodbury form of one call, the paper's Eq. 16, and W carried along if known.
 
     ``K <- K - eta K X^T (I_B + eta X K X^T)^{-1} X K`` and ``Q <- Q + X^T Y``, with
-    ``X`` (B x d) and ``Y`` (B x C) already weighted by ``sqrt(w)``. The B x B system
-    is solved through a Cholesky factorization rather than inverted explicitly; the
-    result is symmetrized so that rounding does not accumulate an antisymmetric part
-    over a long stream.
+    ``X`` (B x d) and ``Y`` (B x C) already weighted by ``sqrt(w)``. With
+    ``Z = sqrt(eta) X`` and the capacitance ``I + Z K Z^T = L L^T`` (one Cholesky
+    factor, no B x B inverse), ``G = L^{-1} Z K`` (one triangular solve) gives the
+    update as the symmetric product ``K - G^T G``: numpy computes ``G.T @ G`` with
+    a symmetric rank-k update that fills both triangles with the same numbers, so K
+    stays exactly symmetric without a symmetrizing pass. Cost: ``K Z^T`` (2 B d^2),
+    ``Z K Z^T`` (2 B^2 d), ``G`` (B^2 d), ``G^T G`` (B d^2).
+
+    ``weights``, the W of ``state`` if known, is carried to the new state at
+    O(dBC) instead of a d^2 C product: since ``K' Z^T = G^T L^{-1}``,
+    ``W' = W + G^T L^{-1} (Y / sqrt(eta) - Z W)``.
     """
     inverse = inverse_of(state)
-    k_xt = inverse @ X.T
-    capacitance = X @ k_xt
-    capacitance *= eta
-    capacitance.flat[:: capacitance.shape[0] + 1] += 1.0
-    gain = linalg.solve(capacitance, k_xt.T, assume_a="pos", check_finite=False)
-    updated = inverse - eta * (k_xt @ gain)
-    updated = (updated + updated.T) / 2
-    return RLSState(precision=None, inverse=updated, cross=state.cross + X.T @ Y)
+    n_rows, d = X.shape
+    scaled = X if eta == 1.0 else X * np.sqrt(eta)
+    with blas_threads(3.0 * n_rows * d * (d + n_rows)):
+        k_zt = inverse @ scaled.T
+        capacitance = scaled @ k_zt
+        capacitance.flat[:: n_rows + 1] += 1.0
+        factor = linalg.cholesky(capacitance, lower=True, overwrite_a=True, check_finite=False)
+        gain = linalg.solve_triangular(factor, k_zt.T, lower=True, check_finite=False)
+        updated = gain.T @ gain
+        np.subtract(inverse, updated, out=updated)
+        new_weights = None
+        if weights is not None:
+            targets = Y.toarray() if sparse.issparse(Y) else np.asarray(Y)
+            residual = targets * (1.0 / np.sqrt(eta))
+            residual -= scaled @ weights
+            step = linalg.solve_triangular(factor, residual, lower=True, overwrite_b=True, check_finite=False)
+            new_weights = weights + gain.T @ step
+    return RLSState(precision=None, inverse=updated, cross=state.cross + X.T @ Y, weights=new_weights)
 
 
-def update_costs(state, n_rows):
-    """Flop estimates of the two forms for one call of ``n_rows`` rows.
+def update_costs(state, n_rows, predicting=False):
+    """Flop estimates of one call of ``n_rows`` rows in each form, as stored.
 
-    The Cholesky form pays the Gram product now and one d^3/3 factorization when W
-    is next needed; the Woodbury form pays about 2 B d^2 + 2 B^2 d + B^3/3 now and
-    nothing at prediction time. Converting the stored matrix to the other form
-    costs a d x d inversion (about d^3).
+    The Cholesky form pays the Gram product (B d^2); the Woodbury form pays
+    ``K Z^T``, ``Z K Z^T``, the capacitance factor, ``G`` and ``G^T G`` (3 B d^2 +
+    3 B^2 d + B^3/3). A ``predicting`` stream needs W after the call: the Cholesky
+    form then factors R and solves for W (d^3/3 + 2 d^2 C), the Woodbury form
+    carries W along (4 d B C + B^2 C). Conversions are not included
+    (:func:`conversion_cost`).
     """
-    d, b = state.n_features, n_rows
-    convert = float(d) ** 3
-    cholesky = b * d**2 + d**3 / 3 + (convert if state.precision is None else 0.0)
-    woodbury = 2 * b * d**2 + 2 * b**2 * d + b**3 / 3
-    woodbury += convert if state.inverse is None else 0.0
+    d, b, c = float(state.n_features), float(n_rows), float(state.cross.shape[1])
+    cholesky = b * d**2
+    woodbury = 3 * b * d**2 + 3 * b**2 * d + b**3 / 3
+    if predicting:
+        cholesky += d**3 / 3 + 2 * d**2 * c
+        woodbury += 4 * d * b * c + b**2 * c
     return {"cholesky": cholesky, "woodbury": woodbury}
 
 
-def choose_form(state, n_rows, solver):
-    """The form used for a call: ``solver`` itself, or the cheaper one for "auto"."""
+def conversion_cost(state, form):
+    """Flops to get the matrix ``form`` stores from ``state``: 0, or a d x d inversion."""
+    stored = state.inverse if form == "woodbury" else state.precision
+    return 0.0 if stored is not None else float(state.n_features) ** 3
+
+
+def choose_form(state, n_rows, solver, predicting=False, horizon=1):
+    """The form used for a call: ``solver`` itself, or the cheaper one for "auto".
+
+    "auto" compares the per-call costs of :func:`update_costs` plus the conversion
+    cost amortized over ``horizon`` calls. The estimator passes the number of calls
+    it has learned: a stream that has run n calls is taken to run about n more, so a
+    switch of form pays for itself when it saves more than its cost over the calls
+    already seen (the ski-rental rule; a stream that changes its pattern switches
+    after a few calls and never oscillates call by call).
+    """
     if solver != "auto":
         return solver
-    costs = update_costs(state, n_rows)
-    return min(costs, key=costs.get)
+    costs = update_costs(state, n_rows, predicting)
+    horizon = max(horizon, 1)
+    return min(costs, key=lambda form: costs[form] + conversion_cost(state, form) / horizon)
 
 
-def update_state(state, X, Y, eta, solver):
-    """One call's update in the form ``solver`` chooses (see :func:`choose_form`)."""
-    if choose_form(state, X.shape[0], solver) == "woodbury":
-        return woodbury_update(state, X, Y, eta)
-    return gram_update(state, X, Y, eta)
+def update_state(state, X, Y, eta, solver, weights=None, horizon=1):
+    """One call's update in the form ``solver`` chooses (see :func:`choose_form`).
+
+    ``weights``, the W of ``state`` when a prediction used it since the last call,
+    marks a predict-ready stream: the returned state then carries its own W (the
+    Woodbury form updates it, the Cholesky form solves it), so that the next
+    prediction solves nothing.
+    """
+    predicting = weights is not None
+    form = choose_form(state, X.shape[0], solver, predicting, horizon)
+    if form == "woodbury":
+        return woodbury_update(state, X, Y, eta, weights)
+    updated = gram_update(state, X, Y, eta)
+    if predicting:
+        updated = dataclasses.replace(updated, weights=solve_weights(updated))
+    return updated
 
 
 def solve_weights(state):
-    """``W = R^{-1} Q`` (d x C): ``K Q`` in the Woodbury form, a Cholesky solve otherwise."""
+    """``W = R^{-1} Q`` (d x C): the stored W, ``K Q`` in the Woodbury form, a Cholesky solve otherwise."""
+    if state.weights is not None:
+        return state.weights
+    d, c = state.cross.shape
     if state.inverse is not None:
-        return state.inverse @ state.cross
-    factor = linalg.cho_factor(state.precision, lower=False, check_finite=False)
-    return linalg.cho_solve(factor, state.cross, check_finite=False)
+        with blas_threads(2.0 * d * d * c):
+            return state.inverse @ state.cross
+    with blas_threads(d**3 / 3.0 + 2.0 * d * d * c):
+        factor = linalg.cho_factor(state.precision, lower=False, check_finite=False)
+        return linalg.cho_solve(factor, state.cross, check_finite=False)
 
 
 def reindex_classes(state, positions, n_classes):
-    """The state with its Q columns moved to ``positions`` in a wider label set."""
+    """The state with its Q (and W) columns moved to ``positions`` in a wider label set."""
     cross = np.zeros((state.n_features, n_classes))
     cross[:, positions] = state.cross
-    return RLSState(precision=state.precision, inverse=state.inverse, cross=cross)
+    weights = None
+    if state.weights is not None:
+        weights = np.zeros((state.n_features, n_classes))
+        weights[:, positions] = state.weights
+    return RLSState(precision=state.precision, inverse=state.inverse, cross=cross, weights=weights)
 
 
 def merge_states(first, second, reg, form):

@@ -97,3 +97,73 @@ def test_reindex_moves_columns():
     wider = _rls.reindex_classes(state, np.array([1, 3]), 4)
     assert np.array_equal(wider.cross[:, [1, 3]], state.cross)
     assert not wider.cross[:, [0, 2]].any()
+
+
+def test_woodbury_state_stays_exactly_symmetric():
+    X, Y = _rows(7, 600)
+    state = _rls.initial_state(12, 5, reg=0.1, form="woodbury")
+    for chunk in np.array_split(np.arange(600), 50):
+        state = _rls.woodbury_update(state, X[chunk], Y[chunk], eta=0.96)
+    assert np.array_equal(state.inverse, state.inverse.T)
+
+
+@pytest.mark.parametrize("eta", [1.0, 0.96])
+def test_woodbury_carries_weights_equal_to_the_closed_form(eta):
+    X, Y = _rows(8, 300)
+    weights = np.sqrt(np.random.default_rng(8).random(300) * 2)
+    Xw, Yw = _rls.weighted_rows(X, Y, weights)
+    state = _rls.initial_state(12, 5, reg=0.1, form="woodbury")
+    W = np.zeros((12, 5))
+    precision = 0.1 * np.eye(12)
+    for chunk in np.array_split(np.arange(300), [1, 2, 40, 200]):
+        state = _rls.woodbury_update(state, Xw[chunk], Yw[chunk], eta, weights=W)
+        W = state.weights
+        precision += eta * Xw[chunk].T @ Xw[chunk]
+        assert _relative(W, np.linalg.solve(precision, state.cross)) < 1e-10
+    assert _relative(W, np.linalg.solve(precision, Xw.T @ Yw)) < 1e-10
+
+
+def test_woodbury_carries_weights_with_sparse_targets():
+    X, _ = _rows(9, 40)
+    labels = np.random.default_rng(9).integers(0, 5, size=40)
+    from sklearn_acil._targets import onehot_targets
+
+    sparse_targets = onehot_targets(labels, 5, as_sparse=True)
+    state = _rls.initial_state(12, 5, reg=0.1, form="woodbury")
+    updated = _rls.woodbury_update(state, X, sparse_targets, 1.0, weights=np.zeros((12, 5)))
+    expected = np.linalg.solve(0.1 * np.eye(12) + X.T @ X, X.T @ np.eye(5)[labels])
+    assert _relative(updated.weights, expected) < 1e-10
+
+
+@pytest.mark.parametrize("solver", ["cholesky", "woodbury", "auto"])
+def test_predict_ready_update_carries_its_weights(solver):
+    X, Y = _rows(10, 90)
+    state = _rls.initial_state(12, 5, reg=0.1, form="both")
+    state = _rls.update_state(state, X[:30], Y[:30], 1.0, solver)
+    assert state.weights is None  # nobody asked for W: it stays lazy
+    state = _rls.update_state(state, X[30:], Y[30:], 1.0, solver, weights=_rls.solve_weights(state))
+    assert state.weights is not None
+    expected = np.linalg.solve(0.1 * np.eye(12) + X.T @ X, X.T @ Y)
+    assert _relative(_rls.solve_weights(state), expected) < 1e-10
+
+
+def test_auto_cost_model_counts_the_weights_of_a_predicting_stream():
+    fresh = _rls.initial_state(384, 100, reg=0.1, form="both")
+    # Training only: the Gram product alone is the cheapest, whatever B.
+    assert _rls.choose_form(fresh, 32, "auto") == "cholesky"
+    # Predicting after every call: a small call is cheaper in the Woodbury form
+    # (no d^3/3 factor and d^2 C solve per call), a large one is not.
+    assert _rls.choose_form(fresh, 32, "auto", predicting=True) == "woodbury"
+    assert _rls.choose_form(fresh, 2048, "auto", predicting=True) == "cholesky"
+    # A conversion (d^3) is amortized over the calls seen so far.
+    cholesky = _rls.initial_state(384, 100, reg=0.1, form="cholesky")
+    assert _rls.choose_form(cholesky, 32, "auto", predicting=True, horizon=1) == "cholesky"
+    assert _rls.choose_form(cholesky, 32, "auto", predicting=True, horizon=10) == "woodbury"
+
+
+def test_reindex_moves_carried_weights():
+    X, Y = _rows(11, 10, n_classes=2)
+    state = _rls.woodbury_update(_rls.initial_state(12, 2, 0.1, "woodbury"), X, Y, 1.0, weights=np.zeros((12, 2)))
+    wider = _rls.reindex_classes(state, np.array([0, 2]), 3)
+    assert np.array_equal(wider.weights[:, [0, 2]], state.weights)
+    assert _relative(wider.weights, wider.inverse @ wider.cross) < 1e-12

@@ -1,30 +1,55 @@
 """``python -m benchmarks speed``: streaming throughput and memory of the analytic update (SPEC §6).
 
 Everything is measured in one run on the same machine, so that the ratios mean
-something even when the machine is busy:
+something even when the machine is busy. Two parts:
+
+The single-configuration table (:func:`measure`, SPEC §6):
 
 - the float64 GEMM rate (square matrix product, best of a few repeats) and the bound
   it puts on the Gram update ``X^T X`` of one call, ``rows/s = rate / (2 d^2)``;
 - rows/s (fastest call) of ``AnalyticClassifier.partial_fit`` for each solver (one-hot targets, the
   core update), and of the full SLAM variant for scale;
-- rows/s of the naive form of Eq. 16, `naive_woodbury_step` (the public ACIL code's
-  form, an explicit B x B inverse per call);
+- rows/s of the naive form of Eq. 16, `naive_woodbury_step` (an explicit B x B
+  inverse per call);
 - rows/s of refitting ``RidgeClassifier`` on all rows so far after every call, and of
   ``SGDClassifier.partial_fit``;
 - tracemalloc's peak while streaming 10^4 .. 10^6 rows through ``partial_fit`` (flat
   is the goal: the state is O(d^2 + dC), whatever the number of rows).
+
+The side-by-side comparison with the public ACIL code's form (:func:`side_by_side`,
+SPEC §6 second round): at several (d, B) and thread counts, our ``auto``
+(``partial_fit`` only), our ``auto`` and ``woodbury`` predict-ready (``partial_fit``
+then a one-row ``decision_function``), and the public code's form re-implemented in
+torch (:class:`PublicRecursiveForm`, float64 and float32), contestants alternating
+turn by turn in one process, the GEMM rate measured in every round; the peak
+resident memory of each form over a stream, each in a fresh process.
 """
 
 import argparse
+import concurrent.futures
 import json
 import logging
+import math
+import multiprocessing
 import time
 import tracemalloc
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["naive_woodbury_step", "gemm_rate", "measure", "main"]
+__all__ = [
+    "naive_woodbury_step",
+    "PublicRecursiveForm",
+    "gemm_rate",
+    "measure",
+    "side_by_side",
+    "thread_sweep",
+    "render",
+    "missed_targets",
+    "main",
+]
+
+DEFAULT_CONFIGS = ((384, 2048), (1024, 2048), (384, 256), (384, 32))
 
 logger = logging.getLogger(__name__)
 
@@ -173,12 +198,14 @@ def measure(d=384, batch=2048, n_classes=100, n_calls=20, slow_calls=3, memory_r
     from sklearn_acil import AnalyticClassifier, make_variant
 
     batches = _Batches(d, batch, n_classes)
-    rate = gemm_rate(gemm_size)
-    bound = rate / (2.0 * d**2)
+    rates = [gemm_rate(gemm_size)]
     rows = []
 
     def add(name, rows_per_s, note=""):
-        rows.append({"method": name, "rows_per_s": rows_per_s, "ratio_to_gram_bound": rows_per_s / bound, "note": note})
+        rows.append({"method": name, "rows_per_s": rows_per_s, "note": note})
+        # The GEMM rate is measured again after every method and the best kept,
+        # so that a busy spell during the first measurement cannot lower the bound.
+        rates.append(gemm_rate(gemm_size, repeats=1))
 
     for solver in ("cholesky", "woodbury", "auto"):
         calls = slow_calls if solver == "woodbury" and batch > d else n_calls
@@ -193,6 +220,10 @@ def measure(d=384, batch=2048, n_classes=100, n_calls=20, slow_calls=3, memory_r
     add("RidgeClassifier refit on all rows so far", _ridge_refit_rate(batches, slow_calls), f"{slow_calls} calls, total rows / total time")
     add("SGDClassifier.partial_fit", _sgd_rate(batches, n_calls), "one epoch per call")
 
+    rate = max(rates)
+    bound = rate / (2.0 * d**2)
+    for row in rows:
+        row["ratio_to_gram_bound"] = row["rows_per_s"] / bound
     auto = next(r["rows_per_s"] for r in rows if "'auto'" in r["method"])
     naive = next(r["rows_per_s"] for r in rows if r["method"].startswith("naive"))
     memory = [
@@ -212,7 +243,7 @@ def measure(d=384, batch=2048, n_classes=100, n_calls=20, slow_calls=3, memory_r
         "memory": memory,
         "targets": {
             "auto_over_gram_bound": auto / bound,
-            "auto_over_gram_bound_min": 0.5,
+            "auto_over_gram_bound_min": 0.8,
             "auto_over_naive": auto / naive,
             "auto_over_naive_min": 20.0,
             "memory_growth": growth,
@@ -221,8 +252,442 @@ def measure(d=384, batch=2048, n_classes=100, n_calls=20, slow_calls=3, memory_r
     }
 
 
+class PublicRecursiveForm:
+    """The public ACIL code's recursive form, re-implemented in torch from its description.
+
+    The public code (ZHUANGHP/Analytic-continual-learning, ``RecursiveLinear.fit``)
+    keeps ``K = R^{-1}`` and ``W`` and, for every batch, inverts the B x B matrix
+    ``I + X K X^T`` explicitly, updates ``K`` with it (Eq. 16) and updates ``W`` with
+    the new ``K``: ``W += K X^T (Y - X W)``. So its model is ready to predict after
+    every batch. Its ``K X^T Gamma X K`` written left to right costs one more d^3 product
+    a batch; this re-implementation groups it as ``(K X^T) (Gamma (X K))``, the cheaper
+    reading, so that the comparison does not flatter us. ``dtype`` is
+    ``torch.float64`` (the public code's default) or ``torch.float32``.
+
+    Examples
+    --------
+    >>> import numpy as np, torch
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.normal(size=(6, 3))
+    >>> X /= np.linalg.norm(X, axis=1, keepdims=True)
+    >>> Y = np.eye(2)[[0, 1, 0, 1, 1, 0]]
+    >>> form = PublicRecursiveForm(3, 2, dtype=torch.float64)
+    >>> form.partial_fit(torch.from_numpy(X[:4]), torch.from_numpy(Y[:4]))
+    >>> form.partial_fit(torch.from_numpy(X[4:]), torch.from_numpy(Y[4:]))
+    >>> ridge = np.linalg.solve(0.1 * np.eye(3) + X.T @ X, X.T @ Y)
+    >>> bool(np.allclose(form.weights.numpy(), ridge))
+    True
+    """
+
+    def __init__(self, n_features, n_classes, reg=0.1, dtype=None):
+        import torch
+
+        self._torch = torch
+        dtype = torch.float64 if dtype is None else dtype
+        self.inverse = torch.eye(n_features, dtype=dtype) / reg
+        self.weights = torch.zeros((n_features, n_classes), dtype=dtype)
+        self._eyes = {}
+
+    def partial_fit(self, X, Y):
+        """One batch: ``X`` (B x d, L2-normalized rows) and ``Y`` (B x C) tensors of the form's dtype."""
+        torch = self._torch
+        n_rows = X.shape[0]
+        if n_rows not in self._eyes:
+            self._eyes[n_rows] = torch.eye(n_rows, dtype=X.dtype)
+        K = self.inverse
+        gamma = torch.inverse(self._eyes[n_rows] + X @ K @ X.T)
+        k_xt = K @ X.T
+        K -= k_xt @ (gamma @ k_xt.T)
+        self.weights += K @ X.T @ (Y - X @ self.weights)
+
+    def decision_function(self, X):
+        """``X @ W``: the form's logits."""
+        return X @ self.weights
+
+
+class _Stream:
+    """A small pool of generated batches for one (d, B), cycled; each form's inputs made once.
+
+    Our estimators get the raw rows (they validate and normalize them inside the
+    timed call); the public form gets them already L2-normalized and as torch
+    tensors with one-hot targets, so its timings hold its update only.
+    """
+
+    def __init__(self, d, batch, n_classes, pool=4, seed=0):
+        self.raw = _Batches(d, batch, n_classes, pool=pool, seed=seed)
+        self.classes = self.raw.classes
+        self._tensors = {}
+
+    def tensors(self, dtype):
+        if dtype not in self._tensors:
+            import torch
+
+            items = []
+            for X, y in self.raw.items:
+                X = X / np.linalg.norm(X, axis=1, keepdims=True)
+                items.append((torch.from_numpy(X).to(dtype), torch.from_numpy(np.eye(len(self.classes))[y]).to(dtype)))
+            self._tensors[dtype] = items
+        return self._tensors[dtype]
+
+
+def _ours(solver, predict_ready):
+    def make(stream, n_classes):
+        from sklearn_acil import AnalyticClassifier
+
+        estimator = AnalyticClassifier(solver=solver, targets="onehot")
+
+        def step(i):
+            X, y = stream.raw(i)
+            estimator.partial_fit(X, y, classes=stream.classes)
+            if predict_ready:
+                estimator.decision_function(X[:1])
+
+        return step
+
+    return make
+
+
+def _public(dtype_name):
+    def make(stream, n_classes):
+        import torch
+
+        dtype = getattr(torch, dtype_name)
+        form = PublicRecursiveForm(stream.raw.items[0][0].shape[1], n_classes, dtype=dtype)
+        items = stream.tensors(dtype)
+
+        def step(i):
+            X, Y = items[i % len(items)]
+            form.partial_fit(X, Y)
+            form.decision_function(X[:1])
+
+        return step
+
+    return make
+
+
+# name -> (maker, needs torch). "predict-ready": the model can predict after every call.
+CONTESTANTS = {
+    "ours auto": (_ours("auto", predict_ready=False), False),
+    "ours auto, predict-ready": (_ours("auto", predict_ready=True), False),
+    "ours woodbury, predict-ready": (_ours("woodbury", predict_ready=True), False),
+    "public form float64": (_public("float64"), True),
+    "public form float32": (_public("float32"), True),
+}
+OURS_READY, PUBLIC_F64, PUBLIC_F32 = "ours auto, predict-ready", "public form float64", "public form float32"
+
+
+def _torch_available():
+    import importlib.util
+
+    return importlib.util.find_spec("torch") is not None
+
+
+def _square_gemm(size, rng):
+    """A closure timing one ``size`` x ``size`` float64 GEMM; returns its flop/s."""
+    A, B = rng.normal(size=(size, size)), rng.normal(size=(size, size))
+
+    def rate():
+        started = time.perf_counter()
+        A @ B
+        return 2.0 * size**3 / (time.perf_counter() - started)
+
+    return rate
+
+
+def _side_by_side_config(d, batch, names, n_classes, rounds, turn_rows, gemm, progress):
+    """Best rows/s of each contestant and the best GEMM rate, alternating turn by turn.
+
+    A turn runs ``ceil(turn_rows / B)`` calls of one contestant and is timed as a
+    whole; the contestants' order rotates from round to round so that none always
+    follows the same neighbour. Every contestant keeps streaming into its own state
+    across rounds, after one untimed warm-up turn (so that ``auto`` has settled on
+    its form).
+    """
+    stream = _Stream(d, batch, n_classes)
+    calls = max(1, math.ceil(turn_rows / batch))
+    steps = {name: CONTESTANTS[name][0](stream, n_classes) for name in names}
+    counters = dict.fromkeys(names, 0)
+
+    def turn(name):
+        started = time.perf_counter()
+        for _ in range(calls):
+            steps[name](counters[name])
+            counters[name] += 1
+        return calls * batch / (time.perf_counter() - started)
+
+    for name in names:
+        turn(name)
+    best = dict.fromkeys(names, 0.0)
+    best_rate = 0.0
+    for r in range(rounds):
+        order = names[r % len(names) :] + names[: r % len(names)]
+        for name in order:
+            best[name] = max(best[name], turn(name))
+        best_rate = max(best_rate, gemm())
+        progress.update(1)
+    return best, best_rate, calls
+
+
+def side_by_side(
+    configs=DEFAULT_CONFIGS,
+    threads=(1, 2),
+    n_classes=100,
+    rounds=5,
+    turn_rows=2048,
+    gemm_size=2048,
+    memory=(1024, 2048, 50),
+    progress=True,
+):
+    """Our streaming paths against the public ACIL code's form, at every (d, B) and thread count.
+
+    Parameters
+    ----------
+    configs : sequence of (d, B)
+        Input widths and rows per call.
+    threads : sequence of int
+        BLAS, OpenMP and torch thread counts to run each configuration with.
+    n_classes : int
+        Width of the one-hot targets (C).
+    rounds : int
+        Timed turns of each contestant; the fastest turn counts.
+    turn_rows : int
+        Rows per turn (a turn is ``ceil(turn_rows / B)`` calls).
+    gemm_size : int
+        Side of the square float64 GEMM timed once every round: its best rate
+        gives the Gram bound ``rate / (2 d^2)`` of the same configuration.
+    memory : (d, B, n_calls) or None
+        Peak resident memory of each form over ``n_calls`` calls, each in a fresh
+        process; None skips it.
+    progress : bool
+        Show a progress bar on stderr.
+
+    Returns
+    -------
+    result : dict
+        JSON-ready: ``rows`` (one per configuration and thread count, with rows/s
+        of every contestant, the Gram bound and the ratios), ``memory`` and
+        ``contestants``.
+    """
+    from tqdm.auto import tqdm
+
+    from ._threads import limited_threads
+
+    names = [name for name, (_, torch_needed) in CONTESTANTS.items() if _torch_available() or not torch_needed]
+    if len(names) < len(CONTESTANTS):
+        logger.warning("torch is not installed: the public form's columns are left out.")
+    else:
+        import torch  # noqa: F401  (imported first, so that limited_threads limits it too)
+    rng = np.random.default_rng(1)
+    gemm = _square_gemm(gemm_size, rng)
+    rows = []
+    bar = tqdm(total=len(threads) * len(configs) * rounds, desc="speed, side by side", unit="round", disable=not progress)
+    with bar:
+        for n_threads in threads:
+            with limited_threads(n_threads):
+                for d, batch in configs:
+                    bar.set_postfix_str(f"threads={n_threads} d={d} B={batch}")
+                    best, rate, calls = _side_by_side_config(d, batch, names, n_classes, rounds, turn_rows, gemm, bar)
+                    rows.append(_side_by_side_row(d, batch, n_threads, calls, best, rate))
+    result = {
+        "config": {"n_classes": n_classes, "rounds": rounds, "turn_rows": turn_rows, "gemm_size": gemm_size},
+        "contestants": names,
+        "rows": rows,
+        "memory": None,
+    }
+    if memory is not None:
+        result["memory"] = peak_memory(*memory, names=names, n_classes=n_classes)
+    return result
+
+
+def _side_by_side_row(d, batch, n_threads, calls, best, rate):
+    bound = rate / (2.0 * d**2)
+    row = {"d": d, "batch": batch, "threads": n_threads, "calls_per_turn": calls}
+    row.update({f"{name} rows/s": value for name, value in best.items()})
+    row["gram_bound_rows_per_s"] = bound
+    row["gemm_flops_per_s"] = rate
+    row["auto / gram bound"] = best["ours auto"] / bound
+    for public in (PUBLIC_F64, PUBLIC_F32):
+        if public in best:
+            row[f"predict-ready / {public}"] = best[OURS_READY] / best[public]
+    return row
+
+
+def _peak_rss_of(name, d, batch, n_calls, n_classes):
+    """Peak resident memory (MB) added by ``n_calls`` calls of contestant ``name`` (run in a fresh process).
+
+    The peak is reset after the inputs are made (``/proc/self/clear_refs``), so the
+    number is the stream's working set: the state and each call's temporaries, in
+    numpy and torch alike.
+    """
+    from ._threads import limited_threads
+
+    if CONTESTANTS[name][1]:
+        import torch  # noqa: F401
+    with limited_threads(1):
+        stream = _Stream(d, batch, n_classes)
+        if CONTESTANTS[name][1]:
+            stream.tensors(getattr(__import__("torch"), name.split()[-1]))
+        step = CONTESTANTS[name][0](stream, n_classes)
+        before = _proc_status_kb("VmRSS")
+        with open("/proc/self/clear_refs", "w", encoding="ascii") as refs:
+            refs.write("5")
+        for i in range(n_calls):
+            step(i)
+        return (_proc_status_kb("VmHWM") - before) / 1024.0
+
+
+def _proc_status_kb(field):
+    with open("/proc/self/status", encoding="ascii") as status:
+        for line in status:
+            if line.startswith(field + ":"):
+                return int(line.split()[1])
+    raise KeyError(field)
+
+
+def peak_memory(d, batch, n_calls, names=None, n_classes=100):
+    """Peak resident memory of each contestant over ``n_calls`` calls at (d, B), one fresh process each.
+
+    Returns a list of ``{"contestant", "d", "batch", "calls", "peak_mb"}``, or an
+    empty list where ``/proc/self/clear_refs`` is missing (not Linux).
+    """
+    from pathlib import Path as _Path
+
+    if not _Path("/proc/self/clear_refs").exists():
+        logger.warning("No /proc/self/clear_refs here: peak memory is not measured.")
+        return []
+    names = list(CONTESTANTS) if names is None else names
+    measured = []
+    context = multiprocessing.get_context("spawn")
+    for name in names:
+        logger.info("peak memory of %s over %d calls at d=%d, B=%d", name, n_calls, d, batch)
+        with concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
+            peak = pool.submit(_peak_rss_of, name, d, batch, n_calls, n_classes).result()
+        measured.append({"contestant": name, "d": d, "batch": batch, "calls": n_calls, "peak_mb": peak})
+    return measured
+
+
+def thread_sweep(sizes=(128, 256, 384, 512, 768, 1024), rounds=5, n_classes=100, progress=True):
+    """Time the dense operations of an update on 1 and on 2 BLAS threads, alternating.
+
+    For each d: the Cholesky solve of W (``d^3/3 + 2 d^2 C`` flops), the product
+    ``K X^T`` of a 256-row Woodbury step (``2 * 256 d^2``) and the Gram product of
+    2048 rows (``2048 d^2``). Returns rows of ``{"d", "operation", "flops",
+    "ms 1 thread", "ms 2 threads"}`` (fastest of ``rounds``), from which
+    ``sklearn_acil._rls.SMALL_WORK_FLOPS`` is read.
+    """
+    from scipy import linalg
+    from threadpoolctl import ThreadpoolController
+    from tqdm.auto import tqdm
+
+    controller = ThreadpoolController()
+    rng = np.random.default_rng(2)
+    rows = []
+    for d in tqdm(sizes, desc="thread sweep", unit="size", disable=not progress):
+        A = rng.normal(size=(d, d))
+        R = A @ A.T + d * np.eye(d)
+        Q = rng.normal(size=(d, n_classes))
+        X256, X2048 = rng.normal(size=(256, d)), rng.normal(size=(2048, d))
+        operations = {
+            "Cholesky solve of W": (lambda: linalg.cho_solve(linalg.cho_factor(R), Q), d**3 / 3 + 2 * d * d * n_classes),
+            "K X^T (B=256)": (lambda: R @ X256.T, 2.0 * 256 * d * d),
+            "Gram X^T X (B=2048)": (lambda: X2048.T @ X2048, 2048.0 * d * d),
+        }
+        for operation, (run, flops) in operations.items():
+            best = {1: np.inf, 2: np.inf}
+            for _ in range(rounds):
+                for n_threads in (1, 2):
+                    with controller.limit(limits=n_threads, user_api="blas"):
+                        started = time.perf_counter()
+                        run()
+                        best[n_threads] = min(best[n_threads], time.perf_counter() - started)
+            rows.append({"d": d, "operation": operation, "flops": flops, "ms 1 thread": 1e3 * best[1], "ms 2 threads": 1e3 * best[2]})
+    return rows
+
+
+def _ratio_cell(value, goal):
+    return f"{value:.2f} ({'met' if value >= goal else 'NO'})"
+
+
+def _bound_cell(value, goal=None):
+    if value > 1.0:
+        return f"{value:.2f} (above the bound: measurement error)"
+    if goal is None:
+        return f"{value:.2f}"
+    return f"{value:.2f} ({'met' if value >= goal else 'NO'})"
+
+
+def render_side_by_side(result):
+    """The side-by-side comparison as Markdown: rows/s, ratios and the targets."""
+    import pandas as pd
+
+    names = result["contestants"]
+    rows = result["rows"]
+    speed = pd.DataFrame(
+        [
+            {
+                "d": r["d"],
+                "B": r["batch"],
+                "threads": r["threads"],
+                **{name: f"{r[name + ' rows/s']:,.0f}" for name in names},
+                "Gram bound": f"{r['gram_bound_rows_per_s']:,.0f}",
+            }
+            for r in rows
+        ]
+    )
+    ratios = []
+    for r in rows:
+        line = {"d": r["d"], "B": r["batch"], "threads": r["threads"]}
+        if f"predict-ready / {PUBLIC_F64}" in r:
+            line["predict-ready / public f64 (goal >= 2)"] = _ratio_cell(r[f"predict-ready / {PUBLIC_F64}"], 2.0)
+            line["predict-ready / public f32 (goal >= 1)"] = _ratio_cell(r[f"predict-ready / {PUBLIC_F32}"], 1.0)
+        goal = 0.8 if (r["d"], r["batch"]) == (384, 2048) else None
+        line["auto / Gram bound" + (" (goal >= 0.8 at 384, 2048)" if goal else "")] = _bound_cell(r["auto / gram bound"], goal)
+        ratios.append(line)
+    ratios = pd.DataFrame(ratios).fillna("")
+    c = result["config"]
+    lines = [
+        f"Side by side with the public ACIL code's form (C={c['n_classes']}, float64 state unless named; "
+        f"fastest of {c['rounds']} alternating turns of about {c['turn_rows']} rows; "
+        "predict-ready = partial_fit, then decision_function on one row):",
+        "",
+        "Rows/s:",
+        "",
+        speed.to_markdown(index=False),
+        "",
+        "Ratios (the Gram bound is the GEMM rate measured in the same rounds, over 2 d^2):",
+        "",
+        ratios.to_markdown(index=False),
+    ]
+    if result.get("memory"):
+        memory = pd.DataFrame(result["memory"])
+        memory["peak_mb"] = memory["peak_mb"].round(1)
+        lines += ["", "Peak resident memory over a stream (fresh process each; inputs made before the peak is reset):", ""]
+        lines.append(memory.to_markdown(index=False))
+        peaks = {m["contestant"]: m["peak_mb"] for m in result["memory"]}
+        if OURS_READY in peaks and PUBLIC_F32 in peaks:
+            met = "met" if peaks[OURS_READY] <= peaks[PUBLIC_F32] else "NO"
+            lines += ["", f"Peak memory, ours predict-ready against the public form in float32: "
+                      f"{peaks[OURS_READY]:.1f} MB against {peaks[PUBLIC_F32]:.1f} MB (goal: no more): {met}."]
+    return "\n".join(lines)
+
+
+def render_thread_sweep(rows):
+    """The thread sweep as Markdown."""
+    import pandas as pd
+
+    table = pd.DataFrame(rows)
+    table["flops"] = table["flops"].map(lambda v: f"{v:.2g}")
+    table["2 threads / 1 thread"] = (table["ms 2 threads"] / table["ms 1 thread"]).round(2)
+    return "One against two BLAS threads (fastest of alternating runs, ms):\n\n" + table.round(3).to_markdown(index=False)
+
+
 def _met(value, limit, above=True):
     return "yes" if (value >= limit if above else value <= limit) else "NO"
+
+
+def _bound_met(value, limit):
+    """A ratio to the Gram bound: above 1 the bound was measured too low (a busy spell)."""
+    return "measurement error (above the bound)" if value > 1.0 else _met(value, limit)
 
 
 def render(result):
@@ -239,7 +704,8 @@ def render(result):
         f"Streaming speed at d={c['d']}, B={c['batch']}, C={c['n_classes']} (float64, "
         f"threads: {c.get('threads') or 'library defaults'})",
         "",
-        f"- measured float64 GEMM rate: {result['gemm_flops_per_s'] / 1e9:.1f} GFLOP/s",
+        f"- measured float64 GEMM rate: {result['gemm_flops_per_s'] / 1e9:.1f} GFLOP/s (best of the measurements "
+        "taken before and after every method)",
         f"- Gram-update bound rate / (2 d^2): {result['gram_bound_rows_per_s']:,.0f} rows/s",
         "",
         throughput.to_markdown(index=False),
@@ -250,19 +716,29 @@ def render(result):
         "",
         "| target | measured | goal | met |",
         "|---|---|---|---|",
-        f"| partial_fit (auto) / Gram bound | {t['auto_over_gram_bound']:.2f} | >= 0.5 (aim 0.8) | "
-        f"{_met(t['auto_over_gram_bound'], 0.5)} |",
+        f"| partial_fit (auto) / Gram bound | {t['auto_over_gram_bound']:.2f} | >= 0.8 | "
+        f"{_bound_met(t['auto_over_gram_bound'], 0.8)} |",
         f"| partial_fit (auto) / naive Eq. 16 | {t['auto_over_naive']:.1f}x | >= 20x | {_met(t['auto_over_naive'], 20.0)} |",
         f"| peak memory growth over the streamed sizes | {100 * t['memory_growth']:.1f}% | <= 5% | "
         f"{_met(t['memory_growth'], 0.05, above=False)} |",
         "",
         "Timings come from a machine shared with other jobs; they are noisy.",
     ]
+    if result.get("side_by_side"):
+        lines += ["", render_side_by_side(result["side_by_side"])]
     return "\n".join(lines)
 
 
 def _int_list(text):
     return [int(float(part)) for part in text.split(",") if part]
+
+
+def _config_list(text):
+    """``"384x2048,384x32"`` -> ``[(384, 2048), (384, 32)]``."""
+    try:
+        return [tuple(int(v) for v in part.split("x")) for part in text.split(",") if part]
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected DxB pairs such as 384x2048,384x32, got {text!r}") from exc
 
 
 def build_parser():
@@ -277,19 +753,45 @@ def build_parser():
     parser.add_argument("--out", default="results", help="directory for speed.md and speed.json (default results)")
     parser.add_argument("--strict", action="store_true", help="exit 1 when a performance target is missed")
     parser.add_argument(
-        "--threads", type=int, default=0, help="BLAS/OpenMP/torch threads (default 0: the libraries' own defaults)"
+        "--threads",
+        type=int,
+        default=0,
+        help="BLAS/OpenMP/torch threads of the single-configuration table (default 0: the libraries' own defaults)",
     )
+    side = parser.add_argument_group("side by side with the public ACIL code's form")
+    side.add_argument(
+        "--configs",
+        type=_config_list,
+        default=list(DEFAULT_CONFIGS),
+        help="DxB pairs (default 384x2048,1024x2048,384x256,384x32); empty string: skip the comparison",
+    )
+    side.add_argument("--thread-counts", type=_int_list, default=[1, 2], help="thread counts to run each pair with (default 1,2)")
+    side.add_argument("--rounds", type=int, default=5, help="alternating timed turns of each contestant (default 5)")
+    side.add_argument("--turn-rows", type=int, default=2048, help="rows per turn (default 2048)")
+    side.add_argument("--memory-config", type=_config_list, default=[(1024, 2048)], help="DxB of the peak-memory stream")
+    side.add_argument("--memory-calls", type=int, default=50, help="calls of the peak-memory stream (default 50; 0 skips it)")
+    parser.add_argument("--thread-sweep", action="store_true", help="only time 1 against 2 BLAS threads per operation and size")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
 
 def main(argv=None):
     """Run the speed benchmark, print the report, write ``speed.md`` and ``speed.json``."""
     args = build_parser().parse_args(argv)
-    if min(args.d, args.batch, args.classes, args.calls, args.slow_calls, args.gemm_size, *args.memory_rows) < 1:
+    sizes = [args.d, args.batch, args.classes, args.calls, args.slow_calls, args.gemm_size, args.rounds, args.turn_rows]
+    sizes += [*args.memory_rows, *args.thread_counts, *(v for pair in args.configs + args.memory_config for v in pair)]
+    if min(sizes) < 1 or args.memory_calls < 0 or any(len(pair) != 2 for pair in args.configs + args.memory_config):
         logger.error("All sizes must be positive.")
         return 2
     from ._threads import limited_threads
 
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.thread_sweep:
+        text = render_thread_sweep(thread_sweep(progress=not args.no_progress))
+        print(text)
+        (out / "thread_sweep.md").write_text(text + "\n", encoding="utf-8")
+        return 0
     with limited_threads(args.threads):
         result = measure(
             d=args.d,
@@ -301,14 +803,47 @@ def main(argv=None):
             gemm_size=args.gemm_size,
         )
     result["config"]["threads"] = args.threads
+    if args.configs:
+        memory = (*args.memory_config[0], args.memory_calls) if args.memory_calls else None
+        result["side_by_side"] = side_by_side(
+            configs=args.configs,
+            threads=args.thread_counts,
+            n_classes=args.classes,
+            rounds=args.rounds,
+            turn_rows=args.turn_rows,
+            gemm_size=args.gemm_size,
+            memory=memory,
+            progress=not args.no_progress,
+        )
     text = render(result)
     print(text)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     (out / "speed.md").write_text(text + "\n", encoding="utf-8")
     (out / "speed.json").write_text(json.dumps(result, indent=1), encoding="utf-8")
-    t = result["targets"]
-    missed = t["auto_over_gram_bound"] < 0.5 or t["auto_over_naive"] < 20.0 or t["memory_growth"] > 0.05
+    missed = missed_targets(result)
     if missed:
-        logger.warning("A performance target is missed (see the table above).")
+        logger.warning("Performance targets missed (see the tables above): %s", "; ".join(missed))
     return 1 if (missed and args.strict) else 0
+
+
+def missed_targets(result):
+    """The targets a speed result misses (a ratio above the Gram bound counts as missed)."""
+    t = result["targets"]
+    missed = []
+    if not 0.8 <= t["auto_over_gram_bound"] <= 1.0:
+        missed.append(f"partial_fit (auto) / Gram bound = {t['auto_over_gram_bound']:.2f}")
+    if t["auto_over_naive"] < 20.0:
+        missed.append(f"partial_fit (auto) / naive Eq. 16 = {t['auto_over_naive']:.1f}")
+    if t["memory_growth"] > 0.05:
+        missed.append(f"memory growth {100 * t['memory_growth']:.1f}%")
+    for row in (result.get("side_by_side") or {}).get("rows", []):
+        where = f"d={row['d']} B={row['batch']} threads={row['threads']}"
+        for public, goal in ((PUBLIC_F64, 2.0), (PUBLIC_F32, 1.0)):
+            ratio = row.get(f"predict-ready / {public}")
+            if ratio is not None and ratio < goal:
+                missed.append(f"{where}: predict-ready / {public} = {ratio:.2f} < {goal:g}")
+        if (row["d"], row["batch"]) == (384, 2048) and not 0.8 <= row["auto / gram bound"] <= 1.0:
+            missed.append(f"{where}: auto / Gram bound = {row['auto / gram bound']:.2f}")
+    peaks = {m["contestant"]: m["peak_mb"] for m in (result.get("side_by_side") or {}).get("memory") or []}
+    if OURS_READY in peaks and PUBLIC_F32 in peaks and peaks[OURS_READY] > peaks[PUBLIC_F32]:
+        missed.append(f"peak memory {peaks[OURS_READY]:.1f} MB > public float32 {peaks[PUBLIC_F32]:.1f} MB")
+    return missed

@@ -1,11 +1,28 @@
-"""``python -m benchmarks speed`` on tiny sizes (no timing assertions) and the naive Eq. 16 form."""
+"""``python -m benchmarks speed`` on tiny sizes (no timing assertions), the naive Eq. 16 form, the public form."""
 
 import json
 
 import numpy as np
 import pytest
 
-from benchmarks.speed import gemm_rate, main, measure, naive_woodbury_step, render
+from benchmarks.speed import (
+    CONTESTANTS,
+    OURS_READY,
+    PUBLIC_F32,
+    PUBLIC_F64,
+    PublicRecursiveForm,
+    gemm_rate,
+    main,
+    measure,
+    missed_targets,
+    naive_woodbury_step,
+    peak_memory,
+    render,
+    render_side_by_side,
+    render_thread_sweep,
+    side_by_side,
+    thread_sweep,
+)
 
 TINY = dict(d=8, batch=32, n_classes=4, n_calls=2, slow_calls=1, memory_rows=(50, 200), gemm_size=32)
 
@@ -63,20 +80,110 @@ def test_render_has_targets(tiny_result):
 def test_speed_command_writes_files(tmp_path, capsys):
     argv = ["--d", "8", "--batch", "32", "--classes", "4", "--calls", "2", "--slow-calls", "1"]
     argv += ["--memory-rows", "40,80", "--gemm-size", "32", "--out", str(tmp_path)]
-    assert main(argv) == 0
-    assert "rows_per_s" in capsys.readouterr().out
+    argv += ["--configs", "8x4", "--thread-counts", "1", "--rounds", "1", "--turn-rows", "4", "--memory-calls", "0"]
+    assert main(argv + ["--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "rows_per_s" in out and "Side by side with the public ACIL code's form" in out
     payload = json.loads((tmp_path / "speed.json").read_text())
     assert payload["config"]["d"] == 8 and payload["config"]["threads"] == 0
+    assert [(r["d"], r["batch"], r["threads"]) for r in payload["side_by_side"]["rows"]] == [(8, 4, 1)]
     assert (tmp_path / "speed.md").read_text().startswith("Streaming speed at d=8")
 
 
 def test_speed_command_rejects_bad_sizes(tmp_path):
     assert main(["--d", "0", "--out", str(tmp_path)]) == 2
+    assert main(["--configs", "384x0", "--out", str(tmp_path)]) == 2
+    assert main(["--thread-counts", "0", "--out", str(tmp_path)]) == 2
 
 
 def test_speed_through_module_entry(tmp_path):
     from benchmarks.__main__ import main as cli
 
-    argv = ["speed", "--d", "4", "--batch", "8", "--classes", "2", "--calls", "1", "--slow-calls", "1"]
+    argv = ["speed", "--d", "4", "--batch", "8", "--classes", "2", "--calls", "1", "--slow-calls", "1", "--configs", ""]
     assert cli(argv + ["--memory-rows", "16", "--gemm-size", "8", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "speed.json").is_file()
+
+
+def test_public_form_stream_equals_ridge_on_all_rows():
+    torch = pytest.importorskip("torch")
+    rng = np.random.default_rng(3)
+    d, n_classes, reg = 6, 3, 0.1
+    X = rng.normal(size=(40, d))
+    X /= np.linalg.norm(X, axis=1, keepdims=True)
+    Y = np.eye(n_classes)[rng.integers(0, n_classes, size=40)]
+    form = PublicRecursiveForm(d, n_classes, reg=reg, dtype=torch.float64)
+    for rows in np.array_split(np.arange(40), [1, 7, 30]):
+        form.partial_fit(torch.from_numpy(X[rows]), torch.from_numpy(Y[rows]))
+    W_joint = np.linalg.solve(reg * np.eye(d) + X.T @ X, X.T @ Y)
+    np.testing.assert_allclose(form.weights.numpy(), W_joint, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(form.decision_function(torch.from_numpy(X[:2])).numpy(), X[:2] @ W_joint, atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def tiny_side_by_side():
+    return side_by_side(
+        configs=((8, 4), (6, 16)), threads=(1,), n_classes=3, rounds=2, turn_rows=8, gemm_size=16, memory=None, progress=False
+    )
+
+
+def test_side_by_side_reports_every_contestant_and_ratio(tiny_side_by_side):
+    rows = tiny_side_by_side["rows"]
+    assert [(r["d"], r["batch"], r["threads"]) for r in rows] == [(8, 4, 1), (6, 16, 1)]
+    assert rows[0]["calls_per_turn"] == 2 and rows[1]["calls_per_turn"] == 1
+    for row in rows:
+        for name in tiny_side_by_side["contestants"]:
+            assert row[f"{name} rows/s"] > 0
+        assert row["gram_bound_rows_per_s"] == pytest.approx(row["gemm_flops_per_s"] / (2 * row["d"] ** 2))
+        assert row["auto / gram bound"] == pytest.approx(row["ours auto rows/s"] / row["gram_bound_rows_per_s"])
+        if PUBLIC_F64 in tiny_side_by_side["contestants"]:
+            assert row[f"predict-ready / {PUBLIC_F64}"] == pytest.approx(
+                row[f"{OURS_READY} rows/s"] / row[f"{PUBLIC_F64} rows/s"]
+            )
+    text = render_side_by_side(tiny_side_by_side)
+    assert "Rows/s:" in text and "auto / Gram bound" in text
+
+
+def test_peak_memory_runs_each_contestant_in_its_own_process():
+    names = [OURS_READY] + ([PUBLIC_F32] if CONTESTANTS[PUBLIC_F32][1] and _has_torch() else [])
+    measured = peak_memory(8, 4, 2, names=names, n_classes=3)
+    if not measured:
+        pytest.skip("no /proc/self/clear_refs on this system")
+    assert [m["contestant"] for m in measured] == names
+    assert all(m["peak_mb"] >= 0 and m["calls"] == 2 for m in measured)
+
+
+def _has_torch():
+    import importlib.util
+
+    return importlib.util.find_spec("torch") is not None
+
+
+def test_missed_targets_counts_a_ratio_above_the_bound_as_missed(tiny_result):
+    result = {**tiny_result, "targets": {**tiny_result["targets"], "auto_over_gram_bound": 2.23, "auto_over_naive": 50.0}}
+    result["targets"]["memory_growth"] = 0.0
+    assert missed_targets(result) == ["partial_fit (auto) / Gram bound = 2.23"]
+    assert "measurement error" in render(result)
+    row = {"d": 384, "batch": 2048, "threads": 1, "auto / gram bound": 0.9}
+    row.update({f"predict-ready / {PUBLIC_F64}": 2.5, f"predict-ready / {PUBLIC_F32}": 0.9})
+    result["targets"]["auto_over_gram_bound"] = 0.9
+    result["side_by_side"] = {"rows": [row], "memory": [{"contestant": OURS_READY, "peak_mb": 5.0}, {"contestant": PUBLIC_F32, "peak_mb": 4.0}]}
+    missed = missed_targets(result)
+    assert len(missed) == 2
+    assert "public form float32 = 0.90 < 1" in missed[0] and "peak memory" in missed[1]
+
+
+def test_thread_sweep_times_each_operation_on_both_counts():
+    rows = thread_sweep(sizes=(8,), rounds=1, n_classes=3, progress=False)
+    assert [r["operation"] for r in rows] == ["Cholesky solve of W", "K X^T (B=256)", "Gram X^T X (B=2048)"]
+    assert all(r["ms 1 thread"] > 0 and r["ms 2 threads"] > 0 for r in rows)
+    assert "2 threads / 1 thread" in render_thread_sweep(rows)
+
+
+def test_docstring_examples_run():
+    import doctest
+
+    import benchmarks.speed
+
+    if not _has_torch():
+        pytest.skip("the public form's example needs torch")
+    assert doctest.testmod(benchmarks.speed, optionflags=doctest.NORMALIZE_WHITESPACE).failed == 0

@@ -263,9 +263,9 @@ class ComponentSums:
             self.weight + other.weight,
         )
 
-    def update(self, k, state, eta, solver):
+    def update(self, k, state, eta, solver, horizon=1):
         """Component ``k``'s state plus these sums, in the form ``solver`` picks."""
-        form = _rls.choose_form(state, self.n_rows, solver)
+        form = _rls.choose_form(state, self.n_rows, solver, horizon=horizon)
         return _rls.add_statistics(state, self.grams[k], self.crosses[k], eta, form)
 
     def downdate(self, k, state, eta, reg, solver):
@@ -299,9 +299,9 @@ class ComponentRows:
             self.weight,
         )
 
-    def update(self, k, state, eta, solver):
+    def update(self, k, state, eta, solver, horizon=1):
         """Component ``k``'s state updated with these rows (Eq. 15 or Eq. 16)."""
-        return _rls.update_state(state, self.rows[k], self.targets[k], eta, solver)
+        return _rls.update_state(state, self.rows[k], self.targets[k], eta, solver, horizon)
 
     def downdate(self, k, state, eta, reg, solver):
         """Component ``k``'s state without these rows: Eq. 15 or Eq. 16 backwards."""
@@ -369,7 +369,11 @@ def absorb(previous, model, call, positions, solver):
     components, class_mass, learned = previous.widened(model.classes)
     learned[positions] = True
     eta = model.eta(int(learned.sum()))
-    components = tuple(call.update(k, state, eta, solver) for k, state in enumerate(components))
+    # "auto" amortizes a change of form over as many calls as the stream has run.
+    components = tuple(
+        call.update(k, state, eta, solver, horizon=previous.n_calls)
+        for k, state in enumerate(components)
+    )
     return AnalyticState(
         model.classes,
         learned,

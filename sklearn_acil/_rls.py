@@ -155,7 +155,7 @@ def gram_update(state, X, Y, eta):
     return RLSState(precision=precision, inverse=None, cross=state.cross + X.T @ Y)
 
 
-def woodbury_update(state, X, Y, eta, weights=None):
+def woodbury_update(state, X, Y, eta):
     """Woodbury form of one call, the paper's Eq. 16, and W carried along if known.
 
     ``K <- K - eta K X^T (I_B + eta X K X^T)^{-1} X K`` and ``Q <- Q + X^T Y``, with
@@ -167,11 +167,12 @@ def woodbury_update(state, X, Y, eta, weights=None):
     stays exactly symmetric without a symmetrizing pass. Cost: ``K Z^T`` (2 B d^2),
     ``Z K Z^T`` (2 B^2 d), ``G`` (B^2 d), ``G^T G`` (B d^2).
 
-    ``weights``, the W of ``state`` if known, is carried to the new state at
-    O(dBC) instead of a d^2 C product: since ``K' Z^T = G^T L^{-1}``,
+    ``state.weights``, if known, is carried to the new state at O(dBC) instead of
+    a d^2 C product: since ``K' Z^T = G^T L^{-1}``,
     ``W' = W + G^T L^{-1} (Y / sqrt(eta) - Z W)``.
     """
     inverse = inverse_of(state)
+    weights = state.weights
     n_rows, d = X.shape
     scaled = X if eta == 1.0 else X * np.sqrt(eta)
     with blas_threads(3.0 * n_rows * d * (d + n_rows)):
@@ -234,18 +235,19 @@ def choose_form(state, n_rows, solver, predicting=False, horizon=1):
     return min(costs, key=lambda form: costs[form] + conversion_cost(state, form) / horizon)
 
 
-def update_state(state, X, Y, eta, solver, weights=None, horizon=1):
+def update_state(state, X, Y, eta, solver, horizon=1):
     """One call's update in the form ``solver`` chooses (see :func:`choose_form`).
 
-    ``weights``, the W of ``state`` when a prediction used it since the last call,
-    marks a predict-ready stream: the returned state then carries its own W (the
-    Woodbury form updates it, the Cholesky form solves it), so that the next
-    prediction solves nothing.
+    A state that carries its W (``state.weights``: the estimator attaches it when a
+    prediction used it since the last call) marks a predict-ready stream: the
+    returned state then carries its own W too (the Woodbury form updates it, the
+    Cholesky form solves it), so that the next prediction solves nothing.
+    ``horizon`` is passed to :func:`choose_form`.
     """
-    predicting = weights is not None
+    predicting = state.weights is not None
     form = choose_form(state, X.shape[0], solver, predicting, horizon)
     if form == "woodbury":
-        return woodbury_update(state, X, Y, eta, weights)
+        return woodbury_update(state, X, Y, eta)
     updated = gram_update(state, X, Y, eta)
     if predicting:
         updated = dataclasses.replace(updated, weights=solve_weights(updated))

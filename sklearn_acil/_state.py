@@ -47,7 +47,7 @@ def _read_only(array):
 
 
 def _freeze_component(state):
-    for array in (state.precision, state.inverse, state.cross):
+    for array in (state.precision, state.inverse, state.cross, state.weights):
         if array is not None:
             array.setflags(write=False)
     return state
@@ -108,10 +108,10 @@ class AnalyticState:
     def initial(cls, classes, projection, centers, reg, solver):
         """The state before any row: ``R = reg I``, ``Q = 0`` in every component.
 
-        Each component starts in the form its solver starts from ("auto" starts
-        from R).
+        Each component starts in the form its solver starts from; "auto" starts
+        with both R and K (free here), so that its first call pays no conversion.
         """
-        form = "woodbury" if solver == "woodbury" else "cholesky"
+        form = "both" if solver == "auto" else solver
         n_features = centers.shape[1]
         components = tuple(
             _rls.initial_state(n_features, len(classes), reg, form) for _ in range(len(centers))
@@ -133,16 +133,22 @@ class AnalyticState:
         """Components, class mass and learned mask moved to the wider sorted label set.
 
         Returns new arrays (``components``, ``class_mass``, ``learned``) over
-        ``classes``, which must contain every label of this state.
+        ``classes``, which must contain every label of this state. If a prediction
+        solved this state's W, each component carries its W along (re-indexed):
+        the next call then keeps W up to date, so that a stream that predicts after
+        every call never waits for a d^3 solve (see :func:`._rls.update_state`).
         """
         positions = np.searchsorted(classes, self.classes)
         learned = np.zeros(len(classes), dtype=bool)
         learned[positions] = self.learned_mask
         class_mass = np.zeros((len(self.centers), len(classes)))
         class_mass[:, positions] = self.class_mass
-        components = tuple(
-            _rls.reindex_classes(s, positions, len(classes)) for s in self.components
-        )
+        components = self.components
+        if "weights" in self.solved:
+            components = tuple(
+                replace(s, weights=w) for s, w in zip(components, self.solved["weights"])
+            )
+        components = tuple(_rls.reindex_classes(s, positions, len(classes)) for s in components)
         return components, class_mass, learned
 
     def with_reg(self, reg):

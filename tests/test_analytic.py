@@ -622,3 +622,51 @@ def test_merge_of_mixtures_with_one_given_partition_equals_one_stream():
     for got, want in zip(merged._snapshot.weights(), whole._snapshot.weights()):
         assert _relative(got, want) < 1e-9
     assert np.allclose(merged.decision_function(X), whole.decision_function(X), rtol=1e-9, atol=1e-9)
+
+# --- predict-ready streams: W kept up to date by each call ------------------------
+
+@pytest.mark.parametrize("name", ["vanilla", "hacil", "g+h"])
+@pytest.mark.parametrize("solver", ["auto", "cholesky", "woodbury"])
+def test_predict_ready_stream_equals_closed_form(name, solver):
+    X, y = _stream(30)
+    est = make_variant(name, solver=solver, random_state=0)
+    calls = np.array_split(np.arange(len(y)), [1, 3, 8, 40, 41, 200])
+    for i, rows in enumerate(calls):
+        # Labels grow from call to call (a carried W is re-indexed with Q), except
+        # with eta_gmm, whose C is the declared label set.
+        grow = i < 3 and not est.gmm_scaling
+        est.partial_fit(X[rows], y[rows], classes=None if grow else np.arange(N_CLASSES))
+        est.decision_function(X[:1])
+        if i > 0:
+            # The call kept the W the previous prediction solved up to date.
+            assert all(c.weights is not None for c in est._snapshot.components)
+    expected = _closed_form(est, X, y, calls)
+    for got, want in zip(est._snapshot.weights(), expected):
+        assert _relative(got, want) < 1e-9
+
+
+def test_training_only_stream_leaves_weights_to_the_first_prediction():
+    X, y = _stream(31)
+    est = ACILClassifier()
+    for rows in np.array_split(np.arange(len(y)), 4):
+        est.partial_fit(X[rows], y[rows], classes=np.arange(N_CLASSES))
+    assert all(c.weights is None for c in est._snapshot.components)
+
+
+def test_auto_moves_a_small_batch_predicting_stream_to_the_woodbury_form():
+    rng = np.random.default_rng(32)
+    d, n_classes = 64, 3
+    X, y = rng.normal(size=(40, d)), rng.integers(0, n_classes, size=40)
+    predicting, training = ACILClassifier(), ACILClassifier()
+    for rows in np.array_split(np.arange(40), 20):
+        predicting.partial_fit(X[rows], y[rows], classes=np.arange(n_classes))
+        predicting.predict(X[:1])
+        training.partial_fit(X[rows], y[rows], classes=np.arange(n_classes))
+    # Rows of 2: per call, the Woodbury step with W carried (O(B d^2)) beats
+    # factoring R for W (d^3 / 3) once the stream has run a few calls.
+    (state,) = predicting._snapshot.components
+    assert state.inverse is not None and state.precision is None
+    # Without predictions the Gram product alone is cheapest.
+    (state,) = training._snapshot.components
+    assert state.precision is not None and state.inverse is None
+    assert _relative(predicting._snapshot.weights()[0], training._snapshot.weights()[0]) < 1e-9

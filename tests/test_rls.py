@@ -1,5 +1,7 @@
 """The recursive least-squares state (Eq. 15-16): each form against the closed form and each other."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -112,11 +114,10 @@ def test_woodbury_carries_weights_equal_to_the_closed_form(eta):
     X, Y = _rows(8, 300)
     weights = np.sqrt(np.random.default_rng(8).random(300) * 2)
     Xw, Yw = _rls.weighted_rows(X, Y, weights)
-    state = _rls.initial_state(12, 5, reg=0.1, form="woodbury")
-    W = np.zeros((12, 5))
+    state = dataclasses.replace(_rls.initial_state(12, 5, reg=0.1, form="woodbury"), weights=np.zeros((12, 5)))
     precision = 0.1 * np.eye(12)
     for chunk in np.array_split(np.arange(300), [1, 2, 40, 200]):
-        state = _rls.woodbury_update(state, Xw[chunk], Yw[chunk], eta, weights=W)
+        state = _rls.woodbury_update(state, Xw[chunk], Yw[chunk], eta)
         W = state.weights
         precision += eta * Xw[chunk].T @ Xw[chunk]
         assert _relative(W, np.linalg.solve(precision, state.cross)) < 1e-10
@@ -129,8 +130,8 @@ def test_woodbury_carries_weights_with_sparse_targets():
     from sklearn_acil._targets import onehot_targets
 
     sparse_targets = onehot_targets(labels, 5, as_sparse=True)
-    state = _rls.initial_state(12, 5, reg=0.1, form="woodbury")
-    updated = _rls.woodbury_update(state, X, sparse_targets, 1.0, weights=np.zeros((12, 5)))
+    state = dataclasses.replace(_rls.initial_state(12, 5, reg=0.1, form="woodbury"), weights=np.zeros((12, 5)))
+    updated = _rls.woodbury_update(state, X, sparse_targets, 1.0)
     expected = np.linalg.solve(0.1 * np.eye(12) + X.T @ X, X.T @ np.eye(5)[labels])
     assert _relative(updated.weights, expected) < 1e-10
 
@@ -141,7 +142,8 @@ def test_predict_ready_update_carries_its_weights(solver):
     state = _rls.initial_state(12, 5, reg=0.1, form="both")
     state = _rls.update_state(state, X[:30], Y[:30], 1.0, solver)
     assert state.weights is None  # nobody asked for W: it stays lazy
-    state = _rls.update_state(state, X[30:], Y[30:], 1.0, solver, weights=_rls.solve_weights(state))
+    state = dataclasses.replace(state, weights=_rls.solve_weights(state))
+    state = _rls.update_state(state, X[30:], Y[30:], 1.0, solver)
     assert state.weights is not None
     expected = np.linalg.solve(0.1 * np.eye(12) + X.T @ X, X.T @ Y)
     assert _relative(_rls.solve_weights(state), expected) < 1e-10
@@ -163,7 +165,8 @@ def test_auto_cost_model_counts_the_weights_of_a_predicting_stream():
 
 def test_reindex_moves_carried_weights():
     X, Y = _rows(11, 10, n_classes=2)
-    state = _rls.woodbury_update(_rls.initial_state(12, 2, 0.1, "woodbury"), X, Y, 1.0, weights=np.zeros((12, 2)))
+    state = dataclasses.replace(_rls.initial_state(12, 2, 0.1, "woodbury"), weights=np.zeros((12, 2)))
+    state = _rls.woodbury_update(state, X, Y, 1.0)
     wider = _rls.reindex_classes(state, np.array([0, 2]), 3)
     assert np.array_equal(wider.weights[:, [0, 2]], state.weights)
     assert _relative(wider.weights, wider.inverse @ wider.cross) < 1e-12

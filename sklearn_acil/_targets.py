@@ -57,12 +57,14 @@ def onehot_targets(y_indices, n_classes, as_sparse=False):
     """The one-hot matrix of plain ACIL: row i has a 1 in column ``y_indices[i]``.
 
     With ``as_sparse``, a CSR array: then ``X^T Y`` costs B d instead of 2 B d C
-    flops, a third of a call's cost at d = 384, C = 100.
+    flops, a third of a call's cost at d = 384, C = 100. It is built from its CSR
+    arrays directly (one entry per row), without a coordinate-format conversion.
     """
     n_rows = y_indices.shape[0]
     if as_sparse:
         return sparse.csr_array(
-            (np.ones(n_rows), (np.arange(n_rows), y_indices)), shape=(n_rows, n_classes)
+            (np.ones(n_rows), np.asarray(y_indices), np.arange(n_rows + 1)),
+            shape=(n_rows, n_classes),
         )
     targets = np.zeros((n_rows, n_classes))
     targets[np.arange(y_indices.shape[0]), y_indices] = 1.0

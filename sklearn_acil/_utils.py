@@ -30,7 +30,15 @@ def grow_label_set(known, declared, y):
     The set only grows. A ``classes`` argument that leaves out a label learned
     before is an error; labels of incompatible types (strings and numbers) are
     rejected by :func:`sklearn.utils.multiclass.unique_labels`.
+
+    A streaming call usually brings no new label: when ``classes`` repeats the
+    known set (or is None) and every label of ``y`` is known, of the same kind
+    (numbers with numbers, strings with strings), the known set is returned as it
+    is, without :func:`~sklearn.utils.multiclass.unique_labels`' type checks of
+    all three arrays (about 0.4 ms a call).
     """
+    if known is not None and _only_known_labels(known, declared, y):
+        return known
     parts = [np.asarray(y)]
     if declared is not None:
         declared = np.asarray(declared)
@@ -47,6 +55,29 @@ def grow_label_set(known, declared, y):
     return unique_labels(*parts)
 
 
+_NUMBER_KINDS = frozenset("biu")
+
+
+def _same_label_kind(a, b):
+    return (a.dtype.kind in _NUMBER_KINDS and b.dtype.kind in _NUMBER_KINDS) or (
+        a.dtype.kind == "U" and b.dtype.kind == "U"
+    )
+
+
+def _only_known_labels(known, declared, y):
+    """True when ``classes`` adds nothing to ``known`` and every label of ``y`` is in it."""
+    y = np.asarray(y)
+    if not _same_label_kind(known, y):
+        return False
+    if declared is not None:
+        declared = np.asarray(declared)
+        if not (_same_label_kind(known, declared) and np.array_equal(declared, known)):
+            return False
+    labels = np.unique(y)
+    positions = np.minimum(np.searchsorted(known, labels), len(known) - 1)
+    return bool(np.all(known[positions] == labels))
+
+
 def check_call_targets(y):
     """:func:`~sklearn.utils.multiclass.check_classification_targets` for one call.
 
@@ -54,7 +85,14 @@ def check_call_targets(y):
     a hint of a regression target. A class-incremental call routinely has that
     shape (a few rows of many new places), so the hint is silenced here; targets
     that are really continuous are still rejected.
+
+    A 1-D array of integers, booleans or strings is always a binary or multiclass
+    target, which the check accepts: it is passed without the check's passes over
+    the rows (about 0.15 ms a call). Floats and objects get the full check.
     """
+    y = np.asarray(y)
+    if y.ndim == 1 and y.dtype.kind in "biuU":
+        return
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="The number of unique classes is greater than 50%")
         check_classification_targets(y)

@@ -566,7 +566,7 @@ def peak_memory(d, batch, n_calls, names=None, n_classes=100):
     return measured
 
 
-def thread_sweep(sizes=(128, 256, 384, 512, 768, 1024), rounds=5, n_classes=100, progress=True):
+def thread_sweep(sizes=(128, 256, 384, 512, 768, 1024, 1536), rounds=5, n_classes=100, progress=True):
     """Time the dense operations of an update on 1 and on 2 BLAS threads, alternating.
 
     For each d: the Cholesky solve of W (``d^3/3 + 2 d^2 C`` flops), the product

@@ -29,25 +29,33 @@ import numpy as np
 from scipy import linalg, sparse
 from threadpoolctl import ThreadpoolController
 
-# Dense work below this many flops runs on one BLAS thread. Measured on the project's
-# 2-core machine with `python -m benchmarks speed --thread-sweep` (1 against 2 OpenBLAS
-# threads, alternating, best of several): THREAD_SWEEP_RESULT
-SMALL_WORK_FLOPS = 4e8
+# Below these sizes (flops) dense work runs on one BLAS thread. Measured with
+# `python -m benchmarks speed --thread-sweep` (1 against 2 OpenBLAS threads, alternating,
+# fastest of 5) on the project's 2-core machine, shared (load average 12 to 20):
+# products (K X^T, X^T X) gained from 2 threads only from about 3e8 flops (K X^T at
+# d >= 768, B = 256: 0.57-0.91 of the 1-thread time), and lost up to 160x below;
+# Cholesky factorizations and triangular solves lost on 2 threads at every size
+# measured, up to d = 1536 (1.7e9 flops: 1.56x slower).
+SMALL_PRODUCT_FLOPS = 3e8
+SMALL_FACTORIZATION_FLOPS = 2e9
 
 _controller = None
 
 
-def blas_threads(flops):
-    """A context running BLAS on one thread when ``flops`` is below ``SMALL_WORK_FLOPS``.
+def blas_threads(flops, factorization=False):
+    """A context running BLAS on one thread when the work is small, else a no-op.
 
-    Multi-threaded OpenBLAS on small matrices spends its time synchronizing its
-    threads, and on a busy machine it waits for a core (a 384 x 384 Cholesky solve
-    has been seen to take 1.4 s on 2 threads against 11 ms on one). Larger work keeps
-    the libraries' own thread count. The controller is built once: building it scans
-    the loaded libraries (about 1 ms), a limit through it costs about 10 us.
+    ``flops`` is the work's size; it is small below ``SMALL_PRODUCT_FLOPS``, or
+    below ``SMALL_FACTORIZATION_FLOPS`` for a ``factorization`` (Cholesky factors
+    and triangular solves, which parallelize worse). Multi-threaded OpenBLAS on
+    small matrices spends its time synchronizing its threads, and on a busy machine
+    waiting for a core (a 384 x 384 Cholesky solve has been seen to take 1.4 s on
+    2 threads against 11 ms on one). Larger work keeps the libraries' own thread
+    count. The controller is built once: building it scans the loaded libraries
+    (about 1 ms), a limit through it costs about 10 us.
     """
     global _controller
-    if flops >= SMALL_WORK_FLOPS:
+    if flops >= (SMALL_FACTORIZATION_FLOPS if factorization else SMALL_PRODUCT_FLOPS):
         return contextlib.nullcontext()
     if _controller is None:
         _controller = ThreadpoolController()
@@ -89,7 +97,7 @@ def initial_state(n_features, n_classes, reg, form):
 
 def _symmetric_inverse(matrix):
     """Inverse of a symmetric positive definite matrix through its Cholesky factor."""
-    with blas_threads(float(matrix.shape[0]) ** 3):
+    with blas_threads(float(matrix.shape[0]) ** 3, factorization=True):
         factor = linalg.cho_factor(matrix, lower=False, check_finite=False)
         inverse = linalg.cho_solve(factor, np.eye(matrix.shape[0]), check_finite=False)
     # (a + b) / 2 == (b + a) / 2 exactly: the result is exactly symmetric.
@@ -262,13 +270,18 @@ def solve_weights(state):
     if state.inverse is not None:
         with blas_threads(2.0 * d * d * c):
             return state.inverse @ state.cross
-    with blas_threads(d**3 / 3.0 + 2.0 * d * d * c):
+    with blas_threads(d**3 / 3.0 + 2.0 * d * d * c, factorization=True):
         factor = linalg.cho_factor(state.precision, lower=False, check_finite=False)
         return linalg.cho_solve(factor, state.cross, check_finite=False)
 
 
 def reindex_classes(state, positions, n_classes):
-    """The state with its Q (and W) columns moved to ``positions`` in a wider label set."""
+    """The state with its Q (and W) columns moved to ``positions`` in a wider label set.
+
+    The same label set (the usual streaming call) returns ``state`` itself.
+    """
+    if n_classes == state.cross.shape[1]:
+        return state
     cross = np.zeros((state.n_features, n_classes))
     cross[:, positions] = state.cross
     weights = None

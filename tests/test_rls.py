@@ -170,3 +170,21 @@ def test_reindex_moves_carried_weights():
     wider = _rls.reindex_classes(state, np.array([0, 2]), 3)
     assert np.array_equal(wider.weights[:, [0, 2]], state.weights)
     assert _relative(wider.weights, wider.inverse @ wider.cross) < 1e-12
+
+
+def test_small_work_runs_on_one_blas_thread():
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas_threads():
+        return {info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"}
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        with _rls.blas_threads(1e6):
+            assert blas_threads() == {1}
+        with _rls.blas_threads(1e6, factorization=True):
+            assert blas_threads() == {1}
+        assert blas_threads() == {2}
+        with _rls.blas_threads(10 * _rls.SMALL_PRODUCT_FLOPS):
+            assert blas_threads() == {2}
+        with _rls.blas_threads(_rls.SMALL_PRODUCT_FLOPS, factorization=True):
+            assert blas_threads() == {1}

@@ -125,9 +125,13 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         ``"woodbury"`` keeps ``K = R^{-1}`` and updates it with Eq. 16;
         ``"cholesky"`` accumulates R and solves W with a Cholesky factor;
         ``"auto"`` picks, for each call, the form with fewer flops for the call's
-        row count B against d (Woodbury for small B, roughly B < d/3, since the
-        Cholesky form pays a d^3/3 factorization when W is next needed). All give
-        the same W to rounding.
+        row count B against d: without predictions between calls the Gram product
+        of the Cholesky form is always cheapest; when the stream predicts after
+        every call, W is part of each call's cost (a d^3/3 factorization and a
+        d^2 C solve in the Cholesky form, an O(dBC) update in the Woodbury form),
+        so small calls (B up to about 85 at d = 384, C = 100) go to the Woodbury form. A
+        change of form (a d x d inversion) is amortized over as many calls as the
+        stream has run. All give the same W to rounding.
     random_state : int, RandomState instance or None, default=None
         Seeds the K-Means partition (only used when ``n_components > 1``).
 
@@ -167,7 +171,11 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     Every call builds a new immutable state (label set, learned classes, R or K
     and Q per component, fitted projection and partition) and swaps it in with one
     assignment; W is solved when a prediction first needs it and cached inside
-    that state. A ``predict`` running in another thread during ``partial_fit``
+    that state. Once a prediction has asked for W, the next call keeps it up to
+    date (predict-ready streaming: the Woodbury form updates W with the call's
+    B x B factor, the Cholesky form solves it at the end of the call), so a
+    prediction after each call never waits for a solve; a stream without
+    predictions never pays for W. A ``predict`` running in another thread during ``partial_fit``
     therefore sees the state before or after the call, never a mix. (``fit`` on
     rows of a different width is not covered: ``n_features_in_`` is set when the
     call starts.)

@@ -202,6 +202,7 @@ def measure(d=384, batch=2048, n_classes=100, n_calls=20, slow_calls=3, memory_r
     rows = []
 
     def add(name, rows_per_s, note=""):
+        logger.info("%s: %.0f rows/s", name, rows_per_s)
         rows.append({"method": name, "rows_per_s": rows_per_s, "note": note})
         # The GEMM rate is measured again after every method and the best kept,
         # so that a busy spell during the first measurement cannot lower the bound.
@@ -226,6 +227,7 @@ def measure(d=384, batch=2048, n_classes=100, n_calls=20, slow_calls=3, memory_r
         row["ratio_to_gram_bound"] = row["rows_per_s"] / bound
     auto = next(r["rows_per_s"] for r in rows if "'auto'" in r["method"])
     naive = next(r["rows_per_s"] for r in rows if r["method"].startswith("naive"))
+    logger.info("tracemalloc peak while streaming %s rows", ", ".join(f"{n:g}" for n in memory_rows))
     memory = [
         {
             "rows_streamed": int(n),

@@ -643,7 +643,7 @@ def render_side_by_side(result):
             line["predict-ready / public f64 (goal >= 2)"] = _ratio_cell(r[f"predict-ready / {PUBLIC_F64}"], 2.0)
             line["predict-ready / public f32 (goal >= 1)"] = _ratio_cell(r[f"predict-ready / {PUBLIC_F32}"], 1.0)
         goal = 0.8 if (r["d"], r["batch"]) == (384, 2048) else None
-        line["auto / Gram bound" + (" (goal >= 0.8 at 384, 2048)" if goal else "")] = _bound_cell(r["auto / gram bound"], goal)
+        line["auto / Gram bound (goal >= 0.8 at 384, 2048)"] = _bound_cell(r["auto / gram bound"], goal)
         ratios.append(line)
     ratios = pd.DataFrame(ratios).fillna("")
     c = result["config"]

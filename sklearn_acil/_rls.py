@@ -32,30 +32,33 @@ from threadpoolctl import ThreadpoolController
 # Below these sizes (flops) dense work runs on one BLAS thread. Measured with
 # `python -m benchmarks speed --thread-sweep` (1 against 2 OpenBLAS threads, alternating,
 # fastest of 5) on the project's 2-core machine, shared (load average 12 to 20):
-# products (K X^T, X^T X) gained from 2 threads only from about 3e8 flops (K X^T at
-# d >= 768, B = 256: 0.57-0.91 of the 1-thread time), and lost up to 160x below;
-# Cholesky factorizations and triangular solves lost on 2 threads at every size
-# measured, up to d = 1536 (1.7e9 flops: 1.56x slower).
+# general products (K X^T) gained from 2 threads only from about 3e8 flops (d >= 768,
+# B = 256: 0.57-0.91 of the 1-thread time) and lost up to 160x below; the symmetric
+# Gram product X^T X (SYRK), Cholesky factorizations and triangular solves lost on 2
+# threads at almost every size measured, up to d = 1536 (Cholesky solve 1.7e9 flops:
+# 1.56x slower; Gram 4.8e9 flops: 1.22x), and the streaming benchmark's Gram update at
+# d = 384, B = 2048 ran 4x slower on 2 threads than on one.
 SMALL_PRODUCT_FLOPS = 3e8
-SMALL_FACTORIZATION_FLOPS = 2e9
+SMALL_SYMMETRIC_FLOPS = 2e9
 
 _controller = None
 
 
-def blas_threads(flops, factorization=False):
+def blas_threads(flops, symmetric=False):
     """A context running BLAS on one thread when the work is small, else a no-op.
 
-    ``flops`` is the work's size; it is small below ``SMALL_PRODUCT_FLOPS``, or
-    below ``SMALL_FACTORIZATION_FLOPS`` for a ``factorization`` (Cholesky factors
-    and triangular solves, which parallelize worse). Multi-threaded OpenBLAS on
-    small matrices spends its time synchronizing its threads, and on a busy machine
-    waiting for a core (a 384 x 384 Cholesky solve has been seen to take 1.4 s on
-    2 threads against 11 ms on one). Larger work keeps the libraries' own thread
-    count. The controller is built once: building it scans the loaded libraries
-    (about 1 ms), a limit through it costs about 10 us.
+    ``flops`` is the work's size; it is small below ``SMALL_PRODUCT_FLOPS`` for a
+    general product, below ``SMALL_SYMMETRIC_FLOPS`` for ``symmetric`` work (a Gram
+    product, a Cholesky factor, triangular solves), which OpenBLAS parallelizes
+    worse. Multi-threaded OpenBLAS on small matrices spends its time synchronizing
+    its threads, and on a busy machine waiting for a core (a 384 x 384 Cholesky
+    solve has been seen to take 1.4 s on 2 threads against 11 ms on one). Larger
+    work keeps the libraries' own thread count. The controller is built once:
+    building it scans the loaded libraries (about 1 ms), a limit through it costs
+    about 10 us.
     """
     global _controller
-    if flops >= (SMALL_FACTORIZATION_FLOPS if factorization else SMALL_PRODUCT_FLOPS):
+    if flops >= (SMALL_SYMMETRIC_FLOPS if symmetric else SMALL_PRODUCT_FLOPS):
         return contextlib.nullcontext()
     if _controller is None:
         _controller = ThreadpoolController()
@@ -97,7 +100,7 @@ def initial_state(n_features, n_classes, reg, form):
 
 def _symmetric_inverse(matrix):
     """Inverse of a symmetric positive definite matrix through its Cholesky factor."""
-    with blas_threads(float(matrix.shape[0]) ** 3, factorization=True):
+    with blas_threads(float(matrix.shape[0]) ** 3, symmetric=True):
         factor = linalg.cho_factor(matrix, lower=False, check_finite=False)
         inverse = linalg.cho_solve(factor, np.eye(matrix.shape[0]), check_finite=False)
     # (a + b) / 2 == (b + a) / 2 exactly: the result is exactly symmetric.
@@ -155,7 +158,7 @@ def gram_update(state, X, Y, eta):
     rank-k update, so R stays exactly symmetric).
     """
     n_rows, d = X.shape
-    with blas_threads(float(n_rows) * d * d):
+    with blas_threads(float(n_rows) * d * d, symmetric=True):
         precision = X.T @ X
     if eta != 1.0:
         precision *= eta
@@ -270,7 +273,7 @@ def solve_weights(state):
     if state.inverse is not None:
         with blas_threads(2.0 * d * d * c):
             return state.inverse @ state.cross
-    with blas_threads(d**3 / 3.0 + 2.0 * d * d * c, factorization=True):
+    with blas_threads(d**3 / 3.0 + 2.0 * d * d * c, symmetric=True):
         factor = linalg.cho_factor(state.precision, lower=False, check_finite=False)
         return linalg.cho_solve(factor, state.cross, check_finite=False)
 

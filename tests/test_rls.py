@@ -181,10 +181,10 @@ def test_small_work_runs_on_one_blas_thread():
     with threadpool_limits(limits=2, user_api="blas"):
         with _rls.blas_threads(1e6):
             assert blas_threads() == {1}
-        with _rls.blas_threads(1e6, factorization=True):
+        with _rls.blas_threads(1e6, symmetric=True):
             assert blas_threads() == {1}
         assert blas_threads() == {2}
         with _rls.blas_threads(10 * _rls.SMALL_PRODUCT_FLOPS):
             assert blas_threads() == {2}
-        with _rls.blas_threads(_rls.SMALL_PRODUCT_FLOPS, factorization=True):
+        with _rls.blas_threads(_rls.SMALL_PRODUCT_FLOPS, symmetric=True):
             assert blas_threads() == {1}

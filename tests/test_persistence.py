@@ -144,7 +144,14 @@ def _assert_saved_mid_stream_continues_identically(case, how, tmp_path):
     make, learn, output = case
     X, y, tasks = _tasks()
     uninterrupted = make()
-    expected_calls = [learn(uninterrupted, Xt, yt, t) for t, (Xt, yt) in enumerate(tasks)]
+    expected_calls = []
+    for t, (Xt, yt) in enumerate(tasks):
+        expected_calls.append(learn(uninterrupted, Xt, yt, t))
+        if t == 0:
+            # The same history as the saved one: a prediction after the first call
+            # (after it, the analytic classifier keeps W up to date in each call,
+            # equal to the W solved later to rounding, not bit for bit).
+            output(uninterrupted, X)
     expected = output(uninterrupted, X)
 
     est = make()

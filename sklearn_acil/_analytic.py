@@ -171,17 +171,18 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     Every call builds a new immutable state (label set, learned classes, R or K
     and Q per component, fitted projection and partition) and swaps it in with one
     assignment; W is solved when a prediction first needs it and cached inside
-    that state. Once a prediction has asked for W, the next call keeps it up to
-    date (predict-ready streaming: the Woodbury form updates W with the call's
-    B x B factor, the Cholesky form solves it at the end of the call), so a
-    prediction after each call never waits for a solve; a stream without
-    predictions never pays for W. A W kept up to date by the Woodbury form equals
-    the W solved from the state to rounding (5e-15 relative after 100 calls of 32
-    rows at d = 384), not bit for
-    bit. A ``predict`` running in another thread during ``partial_fit``
+    that state. A ``predict`` running in another thread during ``partial_fit``
     therefore sees the state before or after the call, never a mix. (``fit`` on
     rows of a different width is not covered: ``n_features_in_`` is set when the
     call starts.)
+
+    Once a prediction has asked for W, the next call keeps it up to date
+    (predict-ready streaming: the Woodbury form updates W with the call's B x B
+    factor, the Cholesky form solves it at the end of the call), so a prediction
+    after each call never waits for a solve; a stream without predictions never
+    pays for W. A W kept up to date by the Woodbury form equals the W solved from
+    the state to rounding (5e-15 relative after 100 calls of 32 rows at d = 384),
+    not bit for bit.
 
     References
     ----------

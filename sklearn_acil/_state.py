@@ -144,10 +144,9 @@ class AnalyticState:
         class_mass = np.zeros((len(self.centers), len(classes)))
         class_mass[:, positions] = self.class_mass
         components = self.components
-        if "weights" in self.solved:
-            components = tuple(
-                replace(s, weights=w) for s, w in zip(components, self.solved["weights"])
-            )
+        solved = self.solved.get(_cache_key("weights", self.reg))
+        if solved is not None:
+            components = tuple(replace(s, weights=w) for s, w in zip(components, solved))
         components = tuple(_rls.reindex_classes(s, positions, len(classes)) for s in components)
         return components, class_mass, learned
 
@@ -186,10 +185,14 @@ class AnalyticState:
         reg = self.reg if reg is None else float(reg)
         key = _cache_key("weights", reg)
         if key not in self.solved:
-            self.solved[key] = tuple(
-                _posterior.solve_at_reg(factor, inverse, s.cross)
-                for (factor, inverse), s in zip(self._solvers(reg), self.components)
-            )
+            if reg == self.reg and all(s.weights is not None for s in self.components):
+                # The call kept W up to date (a predict-ready stream): nothing to solve.
+                self.solved[key] = tuple(s.weights for s in self.components)
+            else:
+                self.solved[key] = tuple(
+                    _posterior.solve_at_reg(factor, inverse, s.cross)
+                    for (factor, inverse), s in zip(self._solvers(reg), self.components)
+                )
         return self.solved[key]
 
     def reg_path(self, regs):

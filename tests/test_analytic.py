@@ -638,8 +638,10 @@ def test_predict_ready_stream_equals_closed_form(name, solver):
         est.partial_fit(X[rows], y[rows], classes=None if grow else np.arange(N_CLASSES))
         est.decision_function(X[:1])
         if i > 0:
-            # The call kept the W the previous prediction solved up to date.
+            # The call kept the W the previous prediction solved up to date, and
+            # the prediction used it as it is.
             assert all(c.weights is not None for c in est._snapshot.components)
+            assert all(w is c.weights for w, c in zip(est._snapshot.weights(), est._snapshot.components))
     expected = _closed_form(est, X, y, calls)
     for got, want in zip(est._snapshot.weights(), expected):
         assert _relative(got, want) < 1e-9
@@ -670,3 +672,17 @@ def test_auto_moves_a_small_batch_predicting_stream_to_the_woodbury_form():
     (state,) = training._snapshot.components
     assert state.precision is not None and state.inverse is None
     assert _relative(predicting._snapshot.weights()[0], training._snapshot.weights()[0]) < 1e-9
+
+
+def test_predict_ready_stream_then_another_reg_solves_at_that_reg():
+    X, y = _stream(33)
+    est = ACILClassifier(solver="woodbury")
+    for rows in np.array_split(np.arange(len(y)), 6):
+        est.partial_fit(X[rows], y[rows], classes=np.arange(N_CLASSES))
+        est.predict(X[:1])
+    est.set_params(reg=0.5)
+    Z = normalize(X)
+    expected = np.linalg.solve(0.5 * np.eye(Z.shape[1]) + Z.T @ Z, Z.T @ np.eye(N_CLASSES)[y])
+    reference = ACILClassifier(reg=0.5, solver="cholesky").fit(X, y)
+    assert np.allclose(est.decision_function(X), reference.decision_function(X), rtol=1e-9, atol=1e-12)
+    assert _relative(est._snapshot.weights(0.5)[0], expected) < 1e-9

@@ -2,8 +2,9 @@
 
 Classes are split into tasks in label order; a learner gets one ``partial_fit`` per
 task on the training session's rows of that task, with every class of the stream
-declared; after each task it predicts every test session, and the predictions become
-Seen / All accuracies and a row of the accuracy matrix.
+declared; after each task it predicts every test session, one session per call with
+its frames in time order (as a robot meets them), and the predictions become Seen /
+All accuracies and a row of the accuracy matrix.
 """
 
 import logging
@@ -46,7 +47,9 @@ class ClassIncrementalStream:
     X_train, y_train : ndarray
         Rows of the training session.
     tests : dict of str -> (ndarray, ndarray)
-        ``{session: (X, y)}`` for every test session, in report order.
+        ``{session: (X, y)}`` for every test session, in report order, each
+        session's rows in time order (`stream_from_bunch` sorts them): the
+        protocol hands each session to the learner as one sequence.
     tasks : list of ndarray
         The classes of each task.
     classes : ndarray
@@ -80,9 +83,11 @@ def stream_from_bunch(bunch, n_tasks=None):
     """Build the stream from a lifelong-VPR ``Bunch`` (generated or loaded).
 
     The training rows are the train session's ``split == "train"`` rows; each test
-    session contributes its ``split == "test"`` rows. Tasks are the classes of the
-    training rows cut into ``n_tasks`` in label order; None takes the Bunch's own
-    ``task_classes`` when it has them, else 10 tasks.
+    session contributes its ``split == "test"`` rows, sorted by the frame's
+    ``timestamp`` column (a stable sort: rows with equal timestamps, or all rows
+    of a frame without that column, keep the Bunch's order). Tasks are the classes
+    of the training rows cut into ``n_tasks`` in label order; None takes the
+    Bunch's own ``task_classes`` when it has them, else 10 tasks.
     """
     frame = bunch.frame
     X = np.asarray(bunch.data)
@@ -92,11 +97,13 @@ def stream_from_bunch(bunch, n_tasks=None):
     train = (session == str(bunch.train_session)) & (split == "train")
     if not train.any():
         raise ValueError(f"No training rows: session {bunch.train_session!r} has no split == 'train' rows.")
+    timestamp = frame["timestamp"].to_numpy() if "timestamp" in frame else np.zeros(len(frame))
     tests = {}
     for name in bunch.test_sessions:
-        rows = (session == str(name)) & (split == "test")
-        if not rows.any():
+        rows = np.flatnonzero((session == str(name)) & (split == "test"))
+        if not rows.size:
             raise ValueError(f"Test session {name!r} has no split == 'test' rows.")
+        rows = rows[np.argsort(timestamp[rows], kind="stable")]
         tests[str(name)] = (X[rows], y[rows])
     if n_tasks is None and "task_classes" in bunch:
         tasks = [np.asarray(t) for t in bunch.task_classes]
@@ -147,8 +154,11 @@ def run_protocol(estimator, stream, *, predictors=None, progress=None):
         Data and task split.
     predictors : dict of str -> callable, default=None
         Several evaluations of one training run: ``{row_name: f(estimator, X) ->
-        y_pred}`` (CL-SLAM's expert and generalizer are two rows of one run).
-        By default the single row ``None`` uses ``estimator.predict``.
+        y_pred}`` (CL-SLAM's expert and generalizer are two rows of one run;
+        the test-time alignment modes are three rows of one run). ``X`` is always
+        one whole test session, its frames in time order: a predictor that
+        aligns a session with its own statistics never sees another session's
+        rows. By default the single row ``None`` uses ``estimator.predict``.
     progress : callable, default=None
         Called with no argument after each task (a progress bar's ``update``).
 
@@ -164,11 +174,6 @@ def run_protocol(estimator, stream, *, predictors=None, progress=None):
     predictors = _default_predictors() if predictors is None else dict(predictors)
     sessions = stream.sessions
     n_tasks, n_sessions = len(stream.tasks), len(sessions)
-    # One predict call per task over all sessions: fewer calls, the same predictions.
-    X_test = np.concatenate([stream.tests[s][0] for s in sessions])
-    y_test = [stream.tests[s][1] for s in sessions]
-    bounds = np.cumsum([0] + [y.size for y in y_test])
-
     seen = {row: np.empty((n_tasks, n_sessions)) for row in predictors}
     every = {row: np.empty((n_tasks, n_sessions)) for row in predictors}
     matrix = {row: np.empty((n_sessions, n_tasks, n_tasks)) for row in predictors}
@@ -188,11 +193,12 @@ def run_protocol(estimator, stream, *, predictors=None, progress=None):
             fit_time += time.perf_counter() - started
             learned = np.concatenate(stream.tasks[: t + 1])
             for row, predict in predictors.items():
-                started = time.perf_counter()
-                y_pred = np.asarray(predict(estimator, X_test))
-                predict_time[row] += time.perf_counter() - started
-                for s in range(n_sessions):
-                    truth, pred = y_test[s], y_pred[bounds[s] : bounds[s + 1]]
+                # One call per session: per-session test-time alignment must not mix sessions.
+                for s, session in enumerate(sessions):
+                    X_session, truth = stream.tests[session]
+                    started = time.perf_counter()
+                    pred = np.asarray(predict(estimator, X_session))
+                    predict_time[row] += time.perf_counter() - started
                     seen[row][t, s] = seen_accuracy(truth, pred, learned)
                     every[row][t, s] = all_accuracy(truth, pred)
                     matrix[row][s, t] = task_accuracies(truth, pred, stream.tasks)

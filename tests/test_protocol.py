@@ -100,6 +100,25 @@ def test_several_predictors_share_one_training_run():
     assert records["right"].fit_time == records["zero"].fit_time
 
 
+def test_each_call_predicts_one_whole_session_in_time_order():
+    stream = _labelled_stream(sessions=("a", "b", "c"))
+    for offset, session in enumerate(stream.sessions):
+        X, y = stream.tests[session]
+        stream.tests[session] = (X[offset:], y[offset:])  # sessions of different lengths
+    calls = []
+
+    def recording(estimator, X):
+        calls.append(X.copy())
+        return estimator.predict(X)
+
+    run_protocol(RecordingClassifier(), stream, predictors={"a row": recording, "another": recording})
+    # per task, per predictor, one call per session, each the session's rows exactly
+    expected = [stream.tests[s][0] for _ in range(3) for _ in range(2) for s in ("a", "b", "c")]
+    assert len(calls) == len(expected)
+    for seen, rows in zip(calls, expected):
+        np.testing.assert_array_equal(seen, rows)
+
+
 def test_peak_memory_counts_allocations_of_the_run():
     class Allocating(RecordingClassifier):
         def partial_fit(self, X, y, classes=None):
@@ -128,6 +147,24 @@ def test_stream_from_bunch_uses_split_and_sessions():
     bunch.test_sessions = ["s1", "s3"]
     with pytest.raises(ValueError, match="s3"):
         stream_from_bunch(bunch)
+
+
+def test_stream_from_bunch_sorts_each_test_session_by_timestamp():
+    import pandas as pd
+
+    rng = np.random.default_rng(0)
+    n_test = 6
+    session = ["s1"] * 4 + ["s2"] * n_test
+    split = ["train"] * 4 + ["test"] * n_test
+    y = np.array([0, 1, 0, 1] + [0, 1, 0, 1, 0, 1])
+    timestamp = np.array([0, 1, 2, 3] + [50, 10, 40, 10, 30, 20])  # shuffled, with a tie
+    frame = pd.DataFrame({"session": session, "split": split, "timestamp": timestamp, "place": y})
+    X = rng.normal(size=(len(y), 3))
+    bunch = Bunch(frame=frame, data=X, target=y, train_session="s1", test_sessions=["s2"])
+    X_test, y_test = stream_from_bunch(bunch, n_tasks=1).tests["s2"]
+    order = 4 + np.array([1, 3, 5, 4, 2, 0])  # by time, the tie (rows 1 and 3) in table order
+    np.testing.assert_array_equal(X_test, X[order])
+    np.testing.assert_array_equal(y_test, y[order])
 
 
 def test_run_methods_records_failure_and_keeps_going():

@@ -32,7 +32,8 @@ class MethodResult:
     row : str
         Row name as in the paper's tables.
     row_id : str
-        Row name qualified by the DA mode (unique in a benchmark).
+        Row name qualified by the DA mode and the test-time mode (unique in a
+        benchmark).
     da_mode, family : str
         See `Method`.
     status : {"ok", "failed", "unavailable"}
@@ -40,6 +41,9 @@ class MethodResult:
         The exception (failed) or the missing dependency (unavailable).
     records : list of RunRecord
     seeds : list of int
+    test_time : str
+        One of `registry.TEST_TIME_MODES`: how the test sessions were aligned at
+        evaluation (Table III); ``"none"`` rows are the Table I / II rows.
     """
 
     row: str
@@ -50,6 +54,7 @@ class MethodResult:
     error: str = None
     records: list = field(default_factory=list)
     seeds: list = field(default_factory=list)
+    test_time: str = "none"
 
     @property
     def ok(self):
@@ -98,13 +103,13 @@ class MethodResult:
 
 
 def _run_one(method, rows, seed, stream, quick, projection_dim, n_threads, queue=None, report=None):
-    """One method and seed: ``("ok", {row: RunRecord})`` or ``("failed", message, traceback)``.
+    """One method and seed: ``("ok", {(row, test_time): RunRecord})`` or ``("failed", message, traceback)``.
 
     Runs in a worker process when the runs are spread over several; ``queue`` then
     carries one item per finished task back to the parent's progress bar.
     """
     context = BuildContext(random_state=seed, quick=quick, n_features=stream.X_train.shape[1], projection_dim=projection_dim)
-    predictors = None if method.predictors is None else {row: method.predictors[row] for row in rows}
+    predictors = method.evaluations(rows)
     if report is None and queue is not None:
         report = functools.partial(queue.put, 1)
     try:
@@ -115,7 +120,7 @@ def _run_one(method, rows, seed, stream, quick, projection_dim, n_threads, queue
             records = run_protocol(estimator, stream, predictors=predictors, progress=report)
     except Exception as exc:  # one broken method must not lose the others' results
         return "failed", f"{type(exc).__name__}: {exc}", traceback.format_exc()
-    return "ok", {(rows[0] if row is None else row): record for row, record in records.items()}
+    return "ok", records
 
 
 def _warm_up(estimator, stream, predictors, n_rows=64):
@@ -127,7 +132,7 @@ def _warm_up(estimator, stream, predictors, n_rows=64):
     """
     rows = np.flatnonzero(stream.task_rows(0))[:n_rows]
     estimator.partial_fit(stream.X_train[rows], stream.y_train[rows], classes=stream.classes)
-    for predict in (predictors or {None: lambda est, X: est.predict(X)}).values():
+    for predict in predictors.values():
         predict(estimator, stream.X_train[rows[:8]])
 
 
@@ -186,15 +191,21 @@ def run_methods(selection, stream, *, seeds=(0,), quick=False, projection_dim=38
     Returns
     -------
     list of MethodResult
-        One per selected row, in selection order; unavailable or failed methods
-        have no records and say why.
+        One per selected row and test-time mode, in selection order; unavailable
+        or failed methods have no records and say why.
     """
     from tqdm.auto import tqdm
 
     seeds = list(seeds)
     results, runs, jobs = [], {}, []
     for index, (method, rows) in enumerate(selection):
-        row_results = {row: MethodResult(row, method.row_id(row), method.da_mode, method.family, seeds=seeds) for row in rows}
+        row_results = {
+            (row, mode): MethodResult(
+                row, method.row_id(row, mode), method.da_mode, method.family, seeds=seeds, test_time=mode
+            )
+            for row in rows
+            for mode in method.test_time_modes
+        }
         results.extend(row_results.values())
         unavailable = method.unavailable
         if unavailable is not None:
@@ -230,5 +241,5 @@ def run_methods(selection, stream, *, seeds=(0,), quick=False, projection_dim=38
             if failures:
                 result.status, result.error = "failed", failures[0][1]
             else:
-                result.records = [outcomes[(index, seed)][1][result.row] for seed in seeds]
+                result.records = [outcomes[(index, seed)][1][result.row, result.test_time] for seed in seeds]
     return results

@@ -5,8 +5,16 @@ table rows its training run fills. The analytic variants come in the three domai
 alignment modes of Table II; the original ACIL is a reference row; the neural
 baselines come from the optional ``baselines`` package (torch) and are marked
 unavailable, with the reason, when it cannot be imported.
+
+Table III (test-time alignment) needs no training run of its own: a method with
+``test_time`` modes is built with a `sklearn_acil.SessionAligner` as its first
+pipeline step, whose training output is its input, and each fitted learner is
+evaluated once per mode: ``"none"`` bypasses the aligner (so it is the Table I /
+II evaluation, unchanged), ``"session"`` and ``"causal"`` align each test session
+onto the moments of every training row before the rest of the pipeline.
 """
 
+import copy
 import functools
 import importlib
 import logging
@@ -15,6 +23,8 @@ from dataclasses import dataclass, field
 
 __all__ = [
     "DA_MODES",
+    "DDA_MODE",
+    "TEST_TIME_MODES",
     "VARIANT_ROWS",
     "BuildContext",
     "Method",
@@ -27,7 +37,13 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 DA_MODES = ("No DA", "Vanilla DA", "Analytic A-DDA")
-_DA_ALIASES = {"No DA": "", "Vanilla DA": "vanilla-da", "Analytic A-DDA": "a-dda"}
+#: Training-time D-DA with style truncation applied at inference: a Table III row only
+#: (the paper gives no D-DA numbers, so it is not a column of Table II).
+DDA_MODE = "D-DA, style truncation at inference"
+_DA_ALIASES = {"No DA": "", "Vanilla DA": "vanilla-da", "Analytic A-DDA": "a-dda", DDA_MODE: "d-da"}
+
+#: Test-time alignment of Table III, i.e. ``SessionAligner`` bypassed or in one of its modes.
+TEST_TIME_MODES = ("none", "session", "causal")
 
 #: Variant name of ``sklearn_acil.make_variant`` -> row name of the paper's tables.
 VARIANT_ROWS = {
@@ -84,9 +100,9 @@ class Method:
     rows : tuple of str
         Table row names (as in the paper) evaluated from one training run.
     da_mode : str
-        One of `DA_MODES`.
+        One of `DA_MODES`, or `DDA_MODE`.
     family : {"baseline", "reference", "variant"}
-        Section of Table I; only variants enter Table II.
+        Section of Table I; only variants in `DA_MODES` enter Table II.
     build : callable
         ``build(context: BuildContext) -> estimator`` with ``partial_fit(X, y,
         classes=...)`` and ``predict``.
@@ -99,6 +115,11 @@ class Method:
         ``requires() -> str or None``: why the method cannot run here (a missing
         optional dependency), None when it can. Called only when the method is
         selected, so that choosing analytic rows never imports torch.
+    test_time : tuple of str, default=()
+        The `TEST_TIME_MODES` the run is evaluated under (Table III). Non-empty
+        means ``build`` returns a pipeline whose first step is a
+        ``SessionAligner``; empty means one evaluation, ``"none"``, of the
+        learner as built.
     """
 
     rows: tuple
@@ -108,19 +129,68 @@ class Method:
     predictors: dict = None
     aliases: dict = field(default_factory=dict)
     requires: object = None
+    test_time: tuple = ()
 
     @property
     def unavailable(self):
         """Why the method cannot run here, or None."""
         return None if self.requires is None else self.requires()
 
-    def row_id(self, row):
-        """Unique name of a row: the table row, qualified by its DA mode unless No DA."""
-        return row if self.da_mode == "No DA" else f"{row} [{self.da_mode}]"
+    def row_id(self, row, test_time="none"):
+        """Unique name of a row: the table row, qualified by its DA mode unless No DA,
+        and by its test-time alignment unless none."""
+        name = row if self.da_mode == "No DA" else f"{row} [{self.da_mode}]"
+        return name if test_time == "none" else f"{name} [test-time {test_time}]"
 
     @property
     def row_ids(self):
         return tuple(self.row_id(row) for row in self.rows)
+
+    @property
+    def test_time_modes(self):
+        """The test-time modes of the run's evaluations (``("none",)`` without a ``SessionAligner``)."""
+        return self.test_time or ("none",)
+
+    def evaluations(self, rows):
+        """``{(row, test_time): f(estimator, X) -> y_pred}`` for `run_protocol`'s ``predictors``.
+
+        Every row asked for, under every test-time mode of the run: all of them
+        evaluations of one training run.
+        """
+        predictors = self.predictors or {}
+        evaluations = {}
+        for row in rows:
+            predict = predictors.get(row, _predict)
+            for mode in self.test_time_modes:
+                evaluations[row, mode] = predict if not self.test_time else _under_test_time(mode, predict)
+        return evaluations
+
+
+def _predict(estimator, X):
+    return estimator.predict(X)
+
+
+def _session_aligned(aligner, mode, X):
+    """``X`` aligned by ``aligner`` in ``mode``, leaving the fitted aligner as it is.
+
+    A shallow copy shares the fitted reference moments; only the copy's ``mode``
+    changes, so the other evaluations of the same run see the aligner unchanged.
+    """
+    return copy.copy(aligner).set_params(mode=mode).transform(X)
+
+
+def _under_test_time(mode, predict):
+    """Evaluate a pipeline whose first step is a ``SessionAligner`` under one test-time mode.
+
+    ``"none"`` gives the session's rows to the rest of the pipeline unchanged, as
+    if the aligner were not there; the other modes align them first.
+    """
+
+    def evaluate(pipeline, X):
+        aligner, rest = pipeline[0], pipeline[1:]
+        return predict(rest, X if mode == "none" else _session_aligned(aligner, mode, X))
+
+    return evaluate
 
 
 def normalize_name(name):
@@ -154,7 +224,31 @@ def split_method_list(text):
     return [name for name in names if name]
 
 
-def _variant_builder(variant, da_mode):
+def _with_session_aligner(test_time, *steps):
+    """The learner of ``steps``, behind a ``SessionAligner`` when the run has test-time modes.
+
+    The aligner comes first, before any projection (for the analytic rows the
+    projection is inside the classifier, for the baselines a pipeline step), so
+    that it sees the rows the data set gives.
+    """
+    import sklearn_acil
+
+    if test_time:
+        steps = (sklearn_acil.SessionAligner(), *steps)
+    return steps[0] if len(steps) == 1 else sklearn_acil.make_incremental_pipeline(*steps)
+
+
+def _training_adapter(da_mode, context):
+    import sklearn_acil
+
+    if da_mode == "Vanilla DA":
+        return sklearn_acil.MomentAligner()
+    if da_mode == "Analytic A-DDA":
+        return sklearn_acil.AnalyticDomainAdapter()
+    return sklearn_acil.DisentangledDomainAdapter(inference="batch", random_state=context.random_state)
+
+
+def _variant_builder(variant, da_mode, test_time=()):
     def build(context):
         import sklearn_acil
 
@@ -162,11 +256,10 @@ def _variant_builder(variant, da_mode):
             variant, projection=context.projection(), random_state=context.random_state
         )
         if da_mode == "No DA":
-            return classifier
+            return _with_session_aligner(test_time, classifier)
         # The adapter sees the unprojected rows; the classifier projects after it,
         # so that its teacher keeps the full width (paper: D = 1024 teacher, d = 384 student).
-        adapter = sklearn_acil.MomentAligner() if da_mode == "Vanilla DA" else sklearn_acil.AnalyticDomainAdapter()
-        return sklearn_acil.make_incremental_pipeline(adapter, classifier)
+        return _with_session_aligner(test_time, _training_adapter(da_mode, context), classifier)
 
     return build
 
@@ -174,7 +267,8 @@ def _variant_builder(variant, da_mode):
 def _reference_builder(context):
     import sklearn_acil
 
-    return sklearn_acil.ACILClassifier(projection=context.projection(), random_state=context.random_state)
+    classifier = sklearn_acil.ACILClassifier(projection=context.projection(), random_state=context.random_state)
+    return _with_session_aligner(TEST_TIME_MODES, classifier)
 
 
 # Table row, class in ``baselines``, short alias, parameters under --quick.
@@ -197,15 +291,13 @@ QUICK_EPOCHS = 2
 def _baseline_builder(class_name):
     def build(context):
         import baselines
-        from sklearn_acil import make_incremental_pipeline
 
         estimator_class = getattr(baselines, class_name)
         params = {"max_epochs": QUICK_EPOCHS} if context.quick else {}
         network = estimator_class(random_state=context.random_state, **params)
         projection = context.projection()
-        if projection is None:
-            return make_incremental_pipeline(network)
-        return make_incremental_pipeline(projection, network)
+        steps = (network,) if projection is None else (projection, network)
+        return _with_session_aligner(TEST_TIME_MODES, *steps)
 
     return build
 
@@ -246,14 +338,21 @@ def _requires_baseline(class_name):
     return lambda: _baselines_status(class_name)
 
 
+def _requires_torch():
+    error = _import_error("torch")
+    return None if error is None else f"torch cannot be imported ({error})"
+
+
 def default_registry():
-    """All methods of the paper's two tables, in report order.
+    """All methods of the paper's two tables and of Table III, in report order.
 
     Returns
     -------
     list of Method
         Baselines (Table I, No DA), the ACIL reference row, then the eight analytic
-        variants in each DA mode (Table I holds the No DA ones, Table II all).
+        variants in each DA mode (Table I holds the No DA ones, Table II all), then
+        SLAM with D-DA. Table III evaluates the baselines, the reference, the No DA
+        variants and SLAM in every training-time DA mode under each test-time mode.
     """
     methods = []
     for row, class_name, alias in _BASELINES:
@@ -268,6 +367,7 @@ def default_registry():
                     predictors=_clslam_predictors(),
                     aliases={"CL-SLAM (Expert)": ("clslam-expert", alias), "CL-SLAM (Generalizer)": ("clslam-generalizer", alias)},
                     requires=requires,
+                    test_time=TEST_TIME_MODES,
                 )
             )
             continue
@@ -279,6 +379,7 @@ def default_registry():
                 build=_baseline_builder(class_name),
                 aliases={row: (alias, class_name.lower())},
                 requires=requires,
+                test_time=TEST_TIME_MODES,
             )
         )
     methods.append(
@@ -288,10 +389,15 @@ def default_registry():
             family="reference",
             build=_reference_builder,
             aliases={REFERENCE_ROW: ("acil", "acilclassifier")},
+            test_time=TEST_TIME_MODES,
         )
     )
-    for da_mode in DA_MODES:
+    for da_mode in (*DA_MODES, DDA_MODE):
         for variant, row in VARIANT_ROWS.items():
+            if da_mode == DDA_MODE and variant != "slam":
+                continue
+            # Table III: every variant without training-time DA, SLAM with each DA mode.
+            test_time = TEST_TIME_MODES if da_mode == "No DA" or variant == "slam" else ()
             suffix = _DA_ALIASES[da_mode]
             alias = variant if not suffix else f"{variant}[{suffix}]"
             methods.append(
@@ -299,8 +405,10 @@ def default_registry():
                     rows=(row,),
                     da_mode=da_mode,
                     family="variant",
-                    build=_variant_builder(variant, da_mode),
+                    build=_variant_builder(variant, da_mode, test_time),
                     aliases={row: (alias,)},
+                    requires=_requires_torch if da_mode == DDA_MODE else None,
+                    test_time=test_time,
                 )
             )
     return methods
@@ -311,7 +419,8 @@ _GROUPS = {
     "analytic": lambda method: method.family in ("variant", "reference"),
     "baselines": lambda method: method.family == "baseline",
     "table1": lambda method: method.da_mode == "No DA",
-    "table2": lambda method: method.family == "variant",
+    "table2": lambda method: method.family == "variant" and method.da_mode in DA_MODES,
+    "table3": lambda method: bool(method.test_time),
 }
 
 
@@ -324,8 +433,9 @@ def select_rows(methods, names=None):
     names : list of str or None
         Row ids (``"SLAM (Full, Proposed) [Vanilla DA]"``), aliases (``slam``,
         ``slam[a-dda]``, ``lwf``) or groups (``all``, ``analytic``, ``baselines``,
-        ``table1``, ``table2``), matched without regard to case or spaces. None
-        selects every method.
+        ``table1``, ``table2``, ``table3``), matched without regard to case or
+        spaces. None selects every method. A run with test-time modes is always
+        evaluated under all of them (they cost no training).
 
     Returns
     -------

@@ -1,10 +1,12 @@
-"""Tables in the paper's two layouts, plots, the Markdown report and ``results.json``.
+"""Tables in the paper's two layouts and Table III, plots, the Markdown report and ``results.json``.
 
 Table I: method rows (baselines, the ACIL reference, the eight variants without
 domain alignment) x tasks, a Seen and an All line per method. Table II: each variant
-in the three DA modes. Values are percentages. The paper's own numbers (NCLT) ship in
-``benchmarks/data/paper_tables.csv`` and are printed beside ours, labelled as
-results on different data.
+in the three DA modes. Table III (ours, not the paper's): the same fitted learners
+with each test session aligned at test time (``none`` / ``session`` / ``causal``).
+Values are percentages. The paper's own numbers (NCLT) ship in
+``benchmarks/data/paper_tables.csv`` and are printed beside Table I and II, labelled
+as results on different data.
 """
 
 import json
@@ -14,7 +16,7 @@ from importlib import resources
 import numpy as np
 import pandas as pd
 
-from .registry import DA_MODES, VARIANT_ROWS
+from .registry import DA_MODES, DDA_MODE, TEST_TIME_MODES, VARIANT_ROWS
 
 __all__ = [
     "PAPER_LABEL",
@@ -23,6 +25,8 @@ __all__ = [
     "load_paper_tables",
     "table1",
     "table2",
+    "table3",
+    "table3_final",
     "session_table",
     "summary_table",
     "format_table",
@@ -30,6 +34,7 @@ __all__ = [
     "markdown_report",
     "plot_all_accuracy",
     "plot_accuracy_matrix",
+    "plot_test_time",
     "results_payload",
     "write_reports",
 ]
@@ -82,6 +87,11 @@ def _ok(results):
     return [r for r in results if r.ok]
 
 
+def _untouched(results):
+    """The Table I / II evaluations: ok results without test-time alignment."""
+    return [r for r in _ok(results) if r.test_time == "none"]
+
+
 def _long_rows(result, table, spread):
     seen, all_ = result.seen(), result.all()
     pick = 1 if spread else 0
@@ -91,10 +101,10 @@ def _long_rows(result, table, spread):
     ]
 
 
-def _to_frame(rows, n_tasks):
+def _to_frame(rows, n_tasks, keys=("table", "da_mode", "method", "metric")):
     columns = task_columns(n_tasks)
     records = [{**{k: v for k, v in r.items() if k != "values"}, **dict(zip(columns, r["values"]))} for r in rows]
-    return pd.DataFrame.from_records(records, columns=["table", "da_mode", "method", "metric", *columns])
+    return pd.DataFrame.from_records(records, columns=[*keys, *columns])
 
 
 def _table1_order(result):
@@ -123,7 +133,7 @@ def table1(results, n_tasks, spread=False):
         Long layout of ``paper_tables.csv``: ``table, da_mode, method, metric, T01..``,
         a Seen and an All line per method, in percent.
     """
-    chosen = sorted((r for r in _ok(results) if r.da_mode == "No DA"), key=_table1_order)
+    chosen = sorted((r for r in _untouched(results) if r.da_mode == "No DA"), key=_table1_order)
     return _to_frame([row for r in chosen for row in _long_rows(r, "table1", spread)], n_tasks)
 
 
@@ -131,24 +141,78 @@ def table2(results, n_tasks, spread=False):
     """Table II: each analytic variant in each DA mode x tasks (same layout as `table1`)."""
     variants = list(VARIANT_ROWS.values())
     chosen = sorted(
-        (r for r in _ok(results) if r.family == "variant"),
+        (r for r in _untouched(results) if r.family == "variant" and r.da_mode in DA_MODES),
         key=lambda r: (variants.index(r.row), DA_MODES.index(r.da_mode)),
     )
     return _to_frame([row for r in chosen for row in _long_rows(r, "table2", spread)], n_tasks)
 
 
+_TRAINING_DA_ORDER = (*DA_MODES, DDA_MODE)
+
+
+def _table3_rows(results):
+    """Ok results of the runs evaluated with test-time alignment, in Table III order.
+
+    Runs without training-time DA first (in Table I's order), then those with it
+    (SLAM in each DA mode); within a run, the test-time modes in `TEST_TIME_MODES` order.
+    """
+    ok = _ok(results)
+    aligned_runs = {(r.row, r.da_mode) for r in ok if r.test_time != "none"}
+    chosen = [r for r in ok if (r.row, r.da_mode) in aligned_runs]
+
+    def order(r):
+        da = _TRAINING_DA_ORDER.index(r.da_mode) if r.da_mode in _TRAINING_DA_ORDER else len(_TRAINING_DA_ORDER)
+        return (da > 0, _table1_order(r), da, TEST_TIME_MODES.index(r.test_time))
+
+    return sorted(chosen, key=order)
+
+
+def table3(results, n_tasks, spread=False):
+    """Table III: each run evaluated under each test-time alignment mode x tasks.
+
+    Every run that was evaluated with test-time alignment contributes its
+    ``none`` evaluation (the Table I / II row) and its ``session`` and ``causal``
+    ones. Same layout as `table1` with a ``test_time`` column after ``da_mode``.
+    """
+    rows = [{**line, "test_time": r.test_time} for r in _table3_rows(results) for line in _long_rows(r, "table3", spread)]
+    return _to_frame(rows, n_tasks, keys=("table", "da_mode", "test_time", "method", "metric"))
+
+
+def _training_name(result):
+    return result.row if result.da_mode == "No DA" else f"{result.row} [{result.da_mode}]"
+
+
+def table3_final(results, n_tasks):
+    """Table III condensed: All after the last task, one line per run, one column per test-time mode."""
+    chosen = _table3_rows(results)
+    if not chosen:
+        return pd.DataFrame()
+    last = task_columns(n_tasks)[-1]
+    names = list(dict.fromkeys(_training_name(r) for r in chosen))
+    values = {(_training_name(r), r.test_time): 100 * r.all()[0][-1] for r in chosen}
+    modes = [m for m in TEST_TIME_MODES if any(r.test_time == m for r in chosen)]
+    frame = pd.DataFrame(
+        {f"{mode}: All {last}": [values.get((name, mode), np.nan) for name in names] for mode in modes},
+        index=pd.Index(names, name="Method (training-time DA)"),
+    )
+    return frame.round(2)
+
+
 def session_table(results, n_tasks):
-    """Seen and All per test session (mean over seeds), long layout with a ``session`` column."""
+    """Seen and All per test session (mean over seeds), long layout with a ``session`` column.
+
+    Every evaluation has its lines, ``test_time`` telling Table III's apart.
+    """
     columns = task_columns(n_tasks)
     records = []
     for r in _ok(results):
         for metric, values in (("Seen", r.session_seen()), ("All", r.session_all())):
             for s, session in enumerate(r.records[0].sessions):
                 records.append(
-                    {"da_mode": r.da_mode, "method": r.row, "session": session, "metric": metric}
+                    {"da_mode": r.da_mode, "test_time": r.test_time, "method": r.row, "session": session, "metric": metric}
                     | dict(zip(columns, 100 * values[:, s]))
                 )
-    return pd.DataFrame.from_records(records, columns=["da_mode", "method", "session", "metric", *columns])
+    return pd.DataFrame.from_records(records, columns=["da_mode", "test_time", "method", "session", "metric", *columns])
 
 
 def summary_table(results):
@@ -158,7 +222,7 @@ def summary_table(results):
     """
     records = []
     for r in results:
-        record = {"method": r.row, "da_mode": r.da_mode, "status": r.status}
+        record = {"method": r.row, "da_mode": r.da_mode, "test_time": r.test_time, "status": r.status}
         if r.ok:
             scalars = r.scalar_metrics()
             record.update(
@@ -179,6 +243,7 @@ def summary_table(results):
     columns = [
         "method",
         "da_mode",
+        "test_time",
         "final_seen",
         "final_all",
         "avg_incremental_acc",
@@ -193,7 +258,7 @@ def summary_table(results):
     return pd.DataFrame.from_records(records, columns=columns)
 
 
-_DISPLAY_NAMES = {"method": "Method", "da_mode": "DA mode", "metric": "Metric"}
+_DISPLAY_NAMES = {"method": "Method", "da_mode": "DA mode", "test_time": "Test-time alignment", "metric": "Metric"}
 
 
 def format_table(mean, spread=None, headers=None, index=("method", "metric"), decimals=2):
@@ -210,10 +275,14 @@ def format_table(mean, spread=None, headers=None, index=("method", "metric"), de
     if headers is not None:
         shown.columns = list(headers)
     keys = mean[list(index)].astype(str).reset_index(drop=True)
+    # Decide every blank from the full names before blanking any: a blanked outer
+    # name would make the inner group look new.
+    repeated = []
     for depth in range(len(index) - 1):
         group = keys.iloc[:, : depth + 1].apply(tuple, axis=1)
-        repeated = group.eq(group.shift())
-        keys.iloc[:, depth] = keys.iloc[:, depth].where(~repeated, "")
+        repeated.append(group.eq(group.shift()))
+    for depth, mask in enumerate(repeated):
+        keys.iloc[:, depth] = keys.iloc[:, depth].where(~mask, "")
     keys.columns = [_DISPLAY_NAMES.get(name, name) for name in index]
     return pd.concat([keys, shown.reset_index(drop=True)], axis=1)
 
@@ -338,10 +407,40 @@ def markdown_report(results, stream_info, paper=None):
                 comparison_table(mean, reference).reset_index().to_markdown(index=False, floatfmt=".2f"),
                 "",
             ]
+    lines += _table3_section(results, stream_info, multi)
     summary = summary_table(results)
     summary["note"] = summary["note"].astype(object).where(summary["note"].notna(), "")
     lines += ["## Summary metrics", "", _summary_note(), "", summary.to_markdown(index=False, floatfmt=".2f"), ""]
     return "\n".join(lines)
+
+
+def _table3_section(results, stream_info, multi):
+    n_tasks, headers = stream_info["n_tasks"], stream_info["headers"]
+    mean = table3(results, n_tasks)
+    if mean.empty:
+        return []
+    spread = table3(results, n_tasks, spread=True) if multi else None
+    index = ("method", "da_mode", "test_time", "metric")
+    return [
+        "## Table III — test-time alignment",
+        "",
+        "Not in the paper. The same fitted learners as above, evaluated three ways: `none` gives each test "
+        "session to the learner as it is (the Table I / II evaluation); `session` first standardizes the session "
+        "with its own per-feature mean and variance and maps it onto those of every training row "
+        "(`SessionAligner(mode=\"session\")`, before the projection); `causal` does the same frame by frame with "
+        "the moments of the session's frames so far, as a robot can online (`mode=\"causal\"`). Each call is one "
+        "test session, its frames in time order. "
+        f"`{DDA_MODE}`: SLAM trained behind D-DA, whose style-truncated output is also used at inference.",
+        "",
+        "### All accuracy after the last task",
+        "",
+        table3_final(results, n_tasks).to_markdown(floatfmt=".2f"),
+        "",
+        "### Every task",
+        "",
+        _markdown(format_table(mean, spread, headers, index), len(index)),
+        "",
+    ]
 
 
 def _markdown(shown, n_keys):
@@ -372,7 +471,7 @@ def _matplotlib():
 def plot_all_accuracy(results, path, da_mode="No DA", title=None):
     """All accuracy (percent) versus task, one line per method of ``da_mode``."""
     plt = _matplotlib()
-    chosen = [r for r in _ok(results) if r.da_mode == da_mode]
+    chosen = [r for r in _untouched(results) if r.da_mode == da_mode]
     fig, ax = plt.subplots(figsize=(8, 5))
     ax.set_prop_cycle(color=plt.get_cmap("tab20").colors)
     for r in sorted(chosen, key=_table1_order):
@@ -396,15 +495,16 @@ def plot_all_accuracy(results, path, da_mode="No DA", title=None):
 def plot_da_modes(results, path):
     """All accuracy versus task for each variant, one panel per variant, one line per DA mode."""
     plt = _matplotlib()
-    variants = [v for v in VARIANT_ROWS.values() if any(r.row == v and r.family == "variant" for r in _ok(results))]
+    shown = [r for r in _untouched(results) if r.family == "variant" and r.da_mode in DA_MODES]
+    variants = [v for v in VARIANT_ROWS.values() if any(r.row == v for r in shown)]
     if not variants:
         return None
     cols = min(4, len(variants))
     rows = int(np.ceil(len(variants) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False, sharey=True)
     for ax, variant in zip(axes.flat, variants):
-        for r in _ok(results):
-            if r.row == variant and r.family == "variant":
+        for r in shown:
+            if r.row == variant:
                 mean = 100 * r.all()[0]
                 ax.plot(np.arange(1, mean.size + 1), mean, marker="o", markersize=2, label=r.da_mode)
         ax.set_title(variant, fontsize=9)
@@ -414,6 +514,33 @@ def plot_da_modes(results, path):
     axes[0, 0].legend(fontsize=7)
     fig.supxlabel("after task")
     fig.supylabel("All accuracy (%)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_test_time(results, path):
+    """All accuracy after the last task for each Table III run, one bar per test-time mode."""
+    plt = _matplotlib()
+    chosen = _table3_rows(results)
+    if not chosen:
+        return None
+    names = list(dict.fromkeys(_training_name(r) for r in chosen))
+    modes = [m for m in TEST_TIME_MODES if any(r.test_time == m for r in chosen)]
+    final = {(_training_name(r), r.test_time): 100 * r.all()[0][-1] for r in chosen}
+    height = 0.8 / len(modes)
+    fig, ax = plt.subplots(figsize=(8, 0.9 + 0.32 * len(names) * len(modes) / 2))
+    positions = np.arange(len(names))
+    for k, mode in enumerate(modes):
+        values = [final.get((name, mode), np.nan) for name in names]
+        ax.barh(positions + (k - (len(modes) - 1) / 2) * height, values, height, label=mode)
+    ax.set_yticks(positions, names, fontsize=7)
+    ax.invert_yaxis()
+    ax.set_xlabel("All accuracy after the last task (%)")
+    ax.set_title("Test-time alignment of each test session", fontsize=10)
+    ax.grid(axis="x", alpha=0.3)
+    ax.legend(title="test time", fontsize=7, title_fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -470,7 +597,14 @@ def results_payload(results, stream_info, config):
 
     methods = []
     for r in results:
-        entry = {"row": r.row, "id": r.row_id, "da_mode": r.da_mode, "family": r.family, "status": r.status}
+        entry = {
+            "row": r.row,
+            "id": r.row_id,
+            "da_mode": r.da_mode,
+            "test_time": r.test_time,
+            "family": r.family,
+            "status": r.status,
+        }
         if not r.ok:
             entry["error"] = r.error
             methods.append(entry)
@@ -541,7 +675,7 @@ def write_reports(results, stream_info, config, out_dir, heatmap=None):
     n_tasks = stream_info["n_tasks"]
     multi = len(stream_info["seeds"]) > 1
     written = {}
-    for name, build in (("table1", table1), ("table2", table2)):
+    for name, build in (("table1", table1), ("table2", table2), ("table3", table3)):
         mean = build(results, n_tasks)
         if mean.empty:
             continue
@@ -560,6 +694,8 @@ def write_reports(results, stream_info, config, out_dir, heatmap=None):
         written["all_accuracy_png"] = plot_all_accuracy(results, out / "all_accuracy.png")
     if plot_da_modes(results, out / "da_modes.png") is not None:
         written["da_modes_png"] = out / "da_modes.png"
+    if plot_test_time(results, out / "test_time.png") is not None:
+        written["test_time_png"] = out / "test_time.png"
     chosen = _heatmap_result(results, heatmap)
     if chosen is not None:
         written["accuracy_matrix_png"] = plot_accuracy_matrix(chosen, out / "accuracy_matrix.png")

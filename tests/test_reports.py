@@ -19,6 +19,8 @@ from benchmarks.reports import (
     session_table,
     table2,
     table2_final,
+    table3,
+    table3_final,
     task_headers,
     with_paper_column,
     write_reports,
@@ -39,10 +41,12 @@ def _record(level, seed=0):
     return RunRecord(seen, every, matrix, SESSIONS, fit_time=1.0, predict_time=0.5, peak_memory=3 * 2**20)
 
 
-def _result(row, da_mode="No DA", family="variant", levels=(0.8,)):
+def _result(row, da_mode="No DA", family="variant", levels=(0.8,), test_time="none"):
     row_id = row if da_mode == "No DA" else f"{row} [{da_mode}]"
+    if test_time != "none":
+        row_id += f" [test-time {test_time}]"
     records = [_record(level, seed) for seed, level in enumerate(levels)]
-    return MethodResult(row, row_id, da_mode, family, records=records, seeds=list(range(len(levels))))
+    return MethodResult(row, row_id, da_mode, family, records=records, seeds=list(range(len(levels))), test_time=test_time)
 
 
 @pytest.fixture
@@ -54,6 +58,19 @@ def results():
         _result("LwF", family="baseline", levels=(0.4,)),
         _result("ACIL (original, one-hot)", family="reference"),
         MethodResult("HAT", "HAT", "No DA", "baseline", status="unavailable", error="torch missing"),
+    ]
+
+
+@pytest.fixture
+def aligned_results(results):
+    """``results`` plus test-time evaluations of SLAM (with and without Vanilla DA) and LwF."""
+    return [
+        *results,
+        _result("SLAM (Full, Proposed)", test_time="session", levels=(0.9,)),
+        _result("SLAM (Full, Proposed)", test_time="causal", levels=(0.85,)),
+        _result("LwF", family="baseline", test_time="causal", levels=(0.5,)),
+        _result("LwF", family="baseline", test_time="session", levels=(0.45,)),
+        _result("SLAM (Full, Proposed)", "Vanilla DA", test_time="session", levels=(0.7,)),
     ]
 
 
@@ -208,3 +225,68 @@ def test_session_table_keeps_each_session(results):
     assert slam.session.tolist() == SESSIONS
     # session s1: 0.8 - 0.1 t, session s2: 0.2 lower
     np.testing.assert_allclose(slam[["T01", "T02", "T03"]].to_numpy(), [[80, 70, 60], [60, 50, 40]])
+
+
+def test_tables_one_and_two_ignore_test_time_evaluations(results, aligned_results):
+    for build in (table1, table2):
+        pd.testing.assert_frame_equal(build(aligned_results, N_TASKS), build(results, N_TASKS))
+
+
+def test_table3_rows_modes_and_values(aligned_results):
+    frame = table3(aligned_results, N_TASKS)
+    assert list(frame.columns) == ["table", "da_mode", "test_time", "method", "metric", "T01", "T02", "T03"]
+    lines = frame[frame.metric == "All"][["method", "da_mode", "test_time"]].values.tolist()
+    # runs without training-time DA first, in Table I order; each run's test-time modes in order;
+    # Vanilla and ACIL have no test-time evaluation here, so they are not in Table III
+    assert lines == [
+        ["LwF", "No DA", "none"],
+        ["LwF", "No DA", "session"],
+        ["LwF", "No DA", "causal"],
+        ["SLAM (Full, Proposed)", "No DA", "none"],
+        ["SLAM (Full, Proposed)", "No DA", "session"],
+        ["SLAM (Full, Proposed)", "No DA", "causal"],
+        ["SLAM (Full, Proposed)", "Vanilla DA", "none"],
+        ["SLAM (Full, Proposed)", "Vanilla DA", "session"],
+    ]
+    session = frame[(frame.method == "SLAM (Full, Proposed)") & (frame.test_time == "session") & (frame.da_mode == "No DA")]
+    # level 0.9: Seen 0.9 - 0.1 t - 0.1 (session mean), All = Seen * (t + 1) / 3
+    np.testing.assert_allclose(session[session.metric == "Seen"][["T01", "T02", "T03"]].to_numpy()[0], [80, 70, 60])
+    none = frame[(frame.method == "LwF") & (frame.test_time == "none")].drop(columns=["table", "test_time"])
+    table1_lwf = table1(aligned_results, N_TASKS).query("method == 'LwF'").drop(columns="table")
+    np.testing.assert_allclose(none.filter(like="T0").to_numpy(), table1_lwf.filter(like="T0").to_numpy())
+
+
+def test_table3_final_has_one_column_per_test_time_mode(aligned_results):
+    frame = table3_final(aligned_results, N_TASKS)
+    assert list(frame.columns) == ["none: All T03", "session: All T03", "causal: All T03"]
+    assert list(frame.index) == ["LwF", "SLAM (Full, Proposed)", "SLAM (Full, Proposed) [Vanilla DA]"]
+    # All after the last task = session-mean Seen there: level - 0.3
+    assert frame.loc["SLAM (Full, Proposed)"].tolist() == pytest.approx([50.0, 60.0, 55.0])
+    assert frame.loc["SLAM (Full, Proposed) [Vanilla DA]", "session: All T03"] == pytest.approx(40.0)
+    assert np.isnan(frame.loc["SLAM (Full, Proposed) [Vanilla DA]", "causal: All T03"])
+    assert table3_final([r for r in aligned_results if r.test_time == "none"], N_TASKS).empty
+
+
+def test_reports_carry_table3(tmp_path, aligned_results, info):
+    text = markdown_report(aligned_results, info, load_paper_tables())
+    assert "## Table III — test-time alignment" in text and "session: All T03" in text
+    write_reports(aligned_results, info, {}, tmp_path)
+    table = pd.read_csv(tmp_path / "table3.csv")
+    assert len(table) == 8 * 2 and set(table.test_time) == {"none", "session", "causal"}
+    assert (tmp_path / "table3_spread.csv").is_file()
+    assert (tmp_path / "test_time.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    payload = json.loads((tmp_path / "results.json").read_text())
+    by_id = {m["id"]: m for m in payload["methods"]}
+    assert by_id["SLAM (Full, Proposed) [test-time causal]"]["test_time"] == "causal"
+    assert by_id["SLAM (Full, Proposed)"]["test_time"] == "none"
+    assert {"table3", "test_time_png"} <= set(payload["files"])
+    sessions = pd.read_csv(tmp_path / "sessions.csv")
+    assert set(sessions.test_time) == {"none", "session", "causal"}
+
+
+def test_format_table_names_each_group_once(results):
+    shown = format_table(table2(results, N_TASKS), index=("method", "da_mode", "metric"))
+    slam = shown.iloc[2:6]  # Vanilla's two lines come first
+    # the DA mode is printed on the first line of its group only, as the method name
+    assert slam["DA mode"].tolist() == ["No DA", "", "Vanilla DA", ""]
+    assert slam["Method"].tolist() == ["SLAM (Full, Proposed)", "", "", ""]

@@ -57,15 +57,46 @@ def test_quick_run_results_json(quick_run):
     payload = json.loads((out / "results.json").read_text())
     assert payload["config"]["quick"] is True
     assert payload["data"]["n_tasks"] == 5 and len(payload["data"]["sessions"]) == 9
-    ids = [m["id"] for m in payload["methods"]]
+    ids = [m["id"] for m in payload["methods"] if m["test_time"] == "none"]
     assert ids == ["ACIL (original, one-hot)", "SLAM (Full, Proposed)", "SLAM (Full, Proposed) [Analytic A-DDA]"]
-    slam = payload["methods"][1]
+    slam = payload["methods"][3]
+    assert slam["id"] == "SLAM (Full, Proposed)"
     assert slam["status"] == "ok"
     matrix = np.asarray(slam["accuracy_matrix"])
     assert matrix.shape == (5, 5)
     assert np.asarray(slam["runs"][0]["seen_per_session"]).shape == (5, 9)
     assert slam["metrics"]["wall_time_s"]["mean"] > 0
     assert slam["metrics"]["peak_memory_mb"]["mean"] > 0
+
+
+def test_quick_run_table3_has_every_run_under_every_test_time_mode(quick_run):
+    _, out = quick_run
+    table3 = pd.read_csv(out / "table3.csv")
+    assert list(table3.columns[:5]) == ["table", "da_mode", "test_time", "method", "metric"]
+    runs = [["No DA", "ACIL (original, one-hot)"], ["No DA", "SLAM (Full, Proposed)"], ["Analytic A-DDA", "SLAM (Full, Proposed)"]]
+    assert table3[["da_mode", "method"]].drop_duplicates().values.tolist() == runs
+    assert len(table3) == len(runs) * 3 * 2
+    for (da_mode, method), lines in table3.groupby(["da_mode", "method"], sort=False):
+        assert lines.test_time.tolist() == ["none", "none", "session", "session", "causal", "causal"]
+    # "none" is the Table I / II evaluation of the same run
+    tasks = [c for c in table3.columns if c.startswith("T")]
+    none = table3[table3.test_time == "none"].drop(columns=["table", "test_time"]).reset_index(drop=True)
+    earlier = pd.concat([pd.read_csv(out / "table1.csv"), pd.read_csv(out / "table2.csv")])
+    earlier = earlier.drop(columns="table").drop_duplicates(["da_mode", "method", "metric"])
+    merged = none.merge(earlier, on=["da_mode", "method", "metric"], suffixes=("", "_earlier"))
+    assert len(merged) == len(none)
+    np.testing.assert_allclose(merged[tasks].to_numpy(), merged[[f"{t}_earlier" for t in tasks]].to_numpy())
+    assert (out / "test_time.png").read_bytes()[:4] == b"\x89PNG"
+    text = (out / "report.md").read_text()
+    assert "## Table III — test-time alignment" in text
+    payload = json.loads((out / "results.json").read_text())
+    modes = [(m["id"], m["test_time"]) for m in payload["methods"] if m["row"] == "SLAM (Full, Proposed)" and m["da_mode"] == "No DA"]
+    assert modes == [
+        ("SLAM (Full, Proposed)", "none"),
+        ("SLAM (Full, Proposed) [test-time session]", "session"),
+        ("SLAM (Full, Proposed) [test-time causal]", "causal"),
+    ]
+    assert payload["files"]["table3"] == "table3.csv"
 
 
 def test_quick_run_report_labels_paper_numbers(quick_run):
@@ -96,7 +127,8 @@ def test_unavailable_baseline_asked_for_fails_loudly(tmp_path, caplog, monkeypat
     assert status == 1
     assert "LwF" in caplog.text and "no torch" in caplog.text
     payload = json.loads((tmp_path / "results.json").read_text())
-    assert {m["id"]: m["status"] for m in payload["methods"]} == {"LwF": "unavailable", "ACIL (original, one-hot)": "ok"}
+    untouched = {m["id"]: m["status"] for m in payload["methods"] if m["test_time"] == "none"}
+    assert untouched == {"LwF": "unavailable", "ACIL (original, one-hot)": "ok"}
 
 
 def test_unavailable_baseline_skipped_with_warning_by_default(tmp_path, caplog, monkeypatch):
@@ -127,7 +159,7 @@ def test_failing_method_gives_nonzero_exit_and_keeps_others(tmp_path, monkeypatc
 
     monkeypatch.setattr(registry, "default_registry", with_broken)
     assert main([*QUICK, "--out", str(tmp_path)]) == 1
-    summary = pd.read_csv(tmp_path / "summary.csv").set_index("method")
+    summary = pd.read_csv(tmp_path / "summary.csv").query("test_time == 'none'").set_index("method")
     assert summary.loc["Broken", "status"] == "failed"
     assert "this learner is broken" in summary.loc["Broken", "note"]
     assert summary.loc["ACIL (original, one-hot)", "status"] == "ok"

@@ -245,7 +245,8 @@ def _training_adapter(da_mode, context):
         return sklearn_acil.MomentAligner()
     if da_mode == "Analytic A-DDA":
         return sklearn_acil.AnalyticDomainAdapter()
-    return sklearn_acil.DisentangledDomainAdapter(inference="batch", random_state=context.random_state)
+    params = {"max_epochs": QUICK_EPOCHS} if context.quick else {}
+    return sklearn_acil.DisentangledDomainAdapter(inference="batch", random_state=context.random_state, **params)
 
 
 def _variant_builder(variant, da_mode, test_time=()):
@@ -283,8 +284,8 @@ _BASELINES = (
     ("DualLoRA", "DualLoRAClassifier", "duallora"),
 )
 
-#: Epochs per task (per ``partial_fit`` call) of the neural baselines under ``--quick``;
-#: a full run keeps each class's own default (5, HAT 10).
+#: Epochs per task (per ``partial_fit`` call) of the neural baselines and of D-DA under
+#: ``--quick``; a full run keeps each class's own default (5, HAT 10, D-DA 100).
 QUICK_EPOCHS = 2
 
 

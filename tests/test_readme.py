@@ -28,3 +28,13 @@ def test_readme_unlearning_example_runs(capsys):
     agreement, chosen = capsys.readouterr().out.strip().splitlines()
     assert float(agreement) == 1.0
     assert len(chosen.split()) == 2
+
+
+def test_readme_online_alignment_example_runs(capsys):
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    (example,) = [block for block in blocks if "new_session()" in block]
+    exec(compile(example, str(README), "exec"), {})
+    printed = dict(line.rsplit(" ", 1) for line in capsys.readouterr().out.strip().splitlines())
+    assert set(printed) == {"no alignment", "online"}
+    # the session's gain and offset cost accuracy; aligning frame by frame wins it back
+    assert float(printed["no alignment"]) < 0.95 and float(printed["online"]) >= 0.98

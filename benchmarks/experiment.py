@@ -13,7 +13,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .metrics import average_forgetting, average_incremental_accuracy, backward_transfer, mean_and_spread
+from .metrics import (
+    average_forgetting,
+    average_incremental_accuracy,
+    backward_transfer,
+    mean_and_spread,
+    mean_over_sessions,
+)
 from .protocol import run_protocol
 from ._threads import limited_threads
 from .registry import BuildContext
@@ -61,7 +67,7 @@ class MethodResult:
         return self.status == "ok" and bool(self.records)
 
     def _per_seed(self, name):
-        return np.array([np.nanmean(getattr(record, name), axis=1) for record in self.records])
+        return np.array([mean_over_sessions(getattr(record, name), axis=1) for record in self.records])
 
     def seen(self):
         """Session-averaged Seen accuracy per task: (mean, spread) over seeds."""
@@ -87,7 +93,8 @@ class MethodResult:
         """Average incremental accuracy, forgetting, backward transfer, time and memory.
 
         Forgetting and transfer are computed per seed on the session-averaged
-        accuracy matrix. Returns ``{name: (mean, spread)}`` over seeds.
+        accuracy matrix. Returns ``{name: (mean, spread)}`` over seeds. The
+        accuracy metrics are NaN for an evaluation made after the last task only.
         """
         seen = self._per_seed("seen")
         values = {
@@ -110,6 +117,7 @@ def _run_one(method, rows, seed, stream, quick, projection_dim, n_threads, queue
     """
     context = BuildContext(random_state=seed, quick=quick, n_features=stream.X_train.shape[1], projection_dim=projection_dim)
     predictors = method.evaluations(rows)
+    final_only = method.final_evaluations(rows)
     if report is None and queue is not None:
         report = functools.partial(queue.put, 1)
     try:
@@ -117,7 +125,7 @@ def _run_one(method, rows, seed, stream, quick, projection_dim, n_threads, queue
         estimator = method.build(context)
         with limited_threads(n_threads):
             _warm_up(method.build(context), stream, predictors)
-            records = run_protocol(estimator, stream, predictors=predictors, progress=report)
+            records = run_protocol(estimator, stream, predictors=predictors, final_only=final_only, progress=report)
     except Exception as exc:  # one broken method must not lose the others' results
         return "failed", f"{type(exc).__name__}: {exc}", traceback.format_exc()
     return "ok", records

@@ -17,6 +17,7 @@ __all__ = [
     "average_forgetting",
     "backward_transfer",
     "mean_and_spread",
+    "mean_over_sessions",
 ]
 
 
@@ -178,3 +179,23 @@ def mean_and_spread(values, axis=0):
     if values.shape[axis] < 2:
         return mean, np.zeros_like(mean)
     return mean, values.std(axis=axis, ddof=1)
+
+
+def mean_over_sessions(values, axis):
+    """Mean over the sessions that have a value (NaN-skipping), NaN where none has.
+
+    A session without a row of a learned class has a NaN Seen accuracy; a task
+    after which an evaluation was not run (`run_protocol`'s ``final_only``) is
+    NaN in every session. ``numpy.nanmean`` gives the same numbers but warns on
+    the latter.
+
+    Examples
+    --------
+    >>> mean_over_sessions([[0.5, float("nan")], [float("nan")] * 2], axis=1).tolist()
+    [0.5, nan]
+    """
+    values = np.asarray(values, dtype=float)
+    present = ~np.isnan(values)
+    counts = present.sum(axis=axis)
+    totals = np.where(present, values, 0.0).sum(axis=axis)
+    return np.where(counts > 0, totals / np.maximum(counts, 1), np.nan)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .metrics import all_accuracy, seen_accuracy, task_accuracies
+from .metrics import all_accuracy, mean_over_sessions, seen_accuracy, task_accuracies
 
 __all__ = ["ClassIncrementalStream", "RunRecord", "split_tasks", "stream_from_bunch", "run_protocol"]
 
@@ -117,7 +117,8 @@ class RunRecord:
     """What one learner did on one stream (one seed).
 
     ``seen[t, s]`` and ``all[t, s]`` are the Seen / All accuracies after task ``t`` on
-    session ``s``; ``matrix[s, t, j]`` the accuracy matrix per session. Times are
+    session ``s``; ``matrix[s, t, j]`` the accuracy matrix per session. An
+    evaluation made after the last task only has NaN for the earlier tasks. Times are
     seconds; ``peak_memory`` is bytes (see `run_protocol`).
     """
 
@@ -136,14 +137,14 @@ class RunRecord:
     @property
     def session_matrix(self):
         """The accuracy matrix averaged over sessions."""
-        return np.nanmean(self.matrix, axis=0)
+        return mean_over_sessions(self.matrix, axis=0)
 
 
 def _default_predictors():
     return {None: lambda estimator, X: estimator.predict(X)}
 
 
-def run_protocol(estimator, stream, *, predictors=None, progress=None):
+def run_protocol(estimator, stream, *, predictors=None, final_only=(), progress=None):
     """Train ``estimator`` task by task and evaluate it after every task.
 
     Parameters
@@ -159,6 +160,11 @@ def run_protocol(estimator, stream, *, predictors=None, progress=None):
         one whole test session, its frames in time order: a predictor that
         aligns a session with its own statistics never sees another session's
         rows. By default the single row ``None`` uses ``estimator.predict``.
+    final_only : collection of str, default=()
+        Keys of ``predictors`` evaluated after the last task only; their
+        accuracies after earlier tasks are NaN. For evaluations reported at the
+        end of the stream only, which then cost one prediction per session
+        instead of one per task and session.
     progress : callable, default=None
         Called with no argument after each task (a progress bar's ``update``).
 
@@ -172,11 +178,14 @@ def run_protocol(estimator, stream, *, predictors=None, progress=None):
         the peak memory and the fit time; each has its own predict time.
     """
     predictors = _default_predictors() if predictors is None else dict(predictors)
+    unknown = set(final_only) - set(predictors)
+    if unknown:
+        raise ValueError(f"final_only names evaluations that are not predictors: {sorted(map(str, unknown))}.")
     sessions = stream.sessions
     n_tasks, n_sessions = len(stream.tasks), len(sessions)
-    seen = {row: np.empty((n_tasks, n_sessions)) for row in predictors}
-    every = {row: np.empty((n_tasks, n_sessions)) for row in predictors}
-    matrix = {row: np.empty((n_sessions, n_tasks, n_tasks)) for row in predictors}
+    seen = {row: np.full((n_tasks, n_sessions), np.nan) for row in predictors}
+    every = {row: np.full((n_tasks, n_sessions), np.nan) for row in predictors}
+    matrix = {row: np.full((n_sessions, n_tasks, n_tasks), np.nan) for row in predictors}
     predict_time = dict.fromkeys(predictors, 0.0)
     fit_time = 0.0
 
@@ -193,6 +202,8 @@ def run_protocol(estimator, stream, *, predictors=None, progress=None):
             fit_time += time.perf_counter() - started
             learned = np.concatenate(stream.tasks[: t + 1])
             for row, predict in predictors.items():
+                if row in final_only and t < n_tasks - 1:
+                    continue
                 # One call per session: per-session test-time alignment must not mix sessions.
                 for s, session in enumerate(sessions):
                     X_session, truth = stream.tests[session]

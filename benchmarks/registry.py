@@ -10,8 +10,11 @@ Table III (test-time alignment) needs no training run of its own: a method with
 ``test_time`` modes is built with a `sklearn_acil.SessionAligner` as its first
 pipeline step, whose training output is its input, and each fitted learner is
 evaluated once per mode: ``"none"`` bypasses the aligner (so it is the Table I /
-II evaluation, unchanged), ``"session"`` and ``"causal"`` align each test session
-onto the moments of every training row before the rest of the pipeline.
+II evaluation, unchanged, after every task), ``"session"`` and ``"causal"`` align
+each test session onto the moments of every training row before the rest of the
+pipeline. Those two are evaluated after the last task only: Table III reports the
+end of the stream, and evaluating them after every task would double the
+prediction time of 20 runs, past the default run's 4-minute budget.
 """
 
 import copy
@@ -119,7 +122,8 @@ class Method:
         The `TEST_TIME_MODES` the run is evaluated under (Table III). Non-empty
         means ``build`` returns a pipeline whose first step is a
         ``SessionAligner``; empty means one evaluation, ``"none"``, of the
-        learner as built.
+        learner as built. Modes other than ``"none"`` are evaluated after the
+        last task only.
     """
 
     rows: tuple
@@ -164,6 +168,10 @@ class Method:
             for mode in self.test_time_modes:
                 evaluations[row, mode] = predict if not self.test_time else _under_test_time(mode, predict)
         return evaluations
+
+    def final_evaluations(self, rows):
+        """The keys of `evaluations` made after the last task only: the test-time aligned ones."""
+        return {(row, mode) for row in rows for mode in self.test_time_modes if mode != "none"}
 
 
 def _predict(estimator, X):
@@ -245,8 +253,8 @@ def _training_adapter(da_mode, context):
         return sklearn_acil.MomentAligner()
     if da_mode == "Analytic A-DDA":
         return sklearn_acil.AnalyticDomainAdapter()
-    params = {"max_epochs": QUICK_EPOCHS} if context.quick else {}
-    return sklearn_acil.DisentangledDomainAdapter(inference="batch", random_state=context.random_state, **params)
+    epochs = QUICK_EPOCHS if context.quick else DDA_EPOCHS
+    return sklearn_acil.DisentangledDomainAdapter(inference="batch", max_epochs=epochs, random_state=context.random_state)
 
 
 def _variant_builder(variant, da_mode, test_time=()):
@@ -285,8 +293,13 @@ _BASELINES = (
 )
 
 #: Epochs per task (per ``partial_fit`` call) of the neural baselines and of D-DA under
-#: ``--quick``; a full run keeps each class's own default (5, HAT 10, D-DA 100).
+#: ``--quick``; a full run keeps each baseline's own default (5, HAT 10).
 QUICK_EPOCHS = 2
+
+#: Epochs per task of the D-DA run in a full benchmark. The adapter's default (100) costs
+#: about 100 s of CPU on the default data (1024 features), most of the 4-minute budget
+#: of the whole run; a budget choice, not tuned to the result.
+DDA_EPOCHS = 20
 
 
 def _baseline_builder(class_name):

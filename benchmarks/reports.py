@@ -101,10 +101,10 @@ def _long_rows(result, table, spread):
     ]
 
 
-def _to_frame(rows, n_tasks, keys=("table", "da_mode", "method", "metric")):
+def _to_frame(rows, n_tasks):
     columns = task_columns(n_tasks)
     records = [{**{k: v for k, v in r.items() if k != "values"}, **dict(zip(columns, r["values"]))} for r in rows]
-    return pd.DataFrame.from_records(records, columns=[*keys, *columns])
+    return pd.DataFrame.from_records(records, columns=["table", "da_mode", "method", "metric", *columns])
 
 
 def _table1_order(result):
@@ -168,28 +168,37 @@ def _table3_rows(results):
 
 
 def table3(results, n_tasks, spread=False):
-    """Table III: each run evaluated under each test-time alignment mode x tasks.
+    """Table III: All accuracy after the last task of each run under each test-time mode.
 
     Every run that was evaluated with test-time alignment contributes its
     ``none`` evaluation (the Table I / II row) and its ``session`` and ``causal``
-    ones. Same layout as `table1` with a ``test_time`` column after ``da_mode``.
+    ones, which are made after the last task only (where Seen equals All). The
+    layout of `table1` with a ``test_time`` column, an All line per evaluation
+    and the last task's column only.
     """
-    rows = [{**line, "test_time": r.test_time} for r in _table3_rows(results) for line in _long_rows(r, "table3", spread)]
-    return _to_frame(rows, n_tasks, keys=("table", "da_mode", "test_time", "method", "metric"))
+    last = task_columns(n_tasks)[-1]
+    pick = 1 if spread else 0
+    records = [
+        {"table": "table3", "da_mode": r.da_mode, "test_time": r.test_time, "method": r.row, "metric": "All",
+         last: 100 * r.all()[pick][-1]}
+        for r in _table3_rows(results)
+    ]
+    return pd.DataFrame.from_records(records, columns=["table", "da_mode", "test_time", "method", "metric", last])
 
 
 def _training_name(result):
     return result.row if result.da_mode == "No DA" else f"{result.row} [{result.da_mode}]"
 
 
-def table3_final(results, n_tasks):
-    """Table III condensed: All after the last task, one line per run, one column per test-time mode."""
+def table3_final(results, n_tasks, spread=False):
+    """Table III as printed: All after the last task, one line per run, one column per test-time mode."""
     chosen = _table3_rows(results)
     if not chosen:
         return pd.DataFrame()
     last = task_columns(n_tasks)[-1]
+    pick = 1 if spread else 0
     names = list(dict.fromkeys(_training_name(r) for r in chosen))
-    values = {(_training_name(r), r.test_time): 100 * r.all()[0][-1] for r in chosen}
+    values = {(_training_name(r), r.test_time): 100 * r.all()[pick][-1] for r in chosen}
     modes = [m for m in TEST_TIME_MODES if any(r.test_time == m for r in chosen)]
     frame = pd.DataFrame(
         {f"{mode}: All {last}": [values.get((name, mode), np.nan) for name in names] for mode in modes},
@@ -346,7 +355,7 @@ def table2_final(results, paper, n_tasks):
 
 
 def markdown_report(results, stream_info, paper=None):
-    """The whole report as Markdown: both tables, ours and the paper's, and the summary.
+    """The whole report as Markdown: Table I and II, ours and the paper's, Table III and the summary.
 
     Parameters
     ----------
@@ -415,30 +424,31 @@ def markdown_report(results, stream_info, paper=None):
 
 
 def _table3_section(results, stream_info, multi):
-    n_tasks, headers = stream_info["n_tasks"], stream_info["headers"]
-    mean = table3(results, n_tasks)
+    n_tasks = stream_info["n_tasks"]
+    mean = table3_final(results, n_tasks)
     if mean.empty:
         return []
-    spread = table3(results, n_tasks, spread=True) if multi else None
-    index = ("method", "da_mode", "test_time", "metric")
+    shown = mean.map(lambda v: "" if np.isnan(v) else f"{v:.2f}")
+    if multi:
+        spread = table3_final(results, n_tasks, spread=True)
+        shown = shown + spread.map(lambda v: "" if np.isnan(v) else f" ± {v:.2f}")
     return [
         "## Table III — test-time alignment",
         "",
-        "Not in the paper. The same fitted learners as above, evaluated three ways: `none` gives each test "
-        "session to the learner as it is (the Table I / II evaluation); `session` first standardizes the session "
-        "with its own per-feature mean and variance and maps it onto those of every training row "
-        "(`SessionAligner(mode=\"session\")`, before the projection); `causal` does the same frame by frame with "
-        "the moments of the session's frames so far, as a robot can online (`mode=\"causal\"`). Each call is one "
-        "test session, its frames in time order. "
+        "Not in the paper. The same fitted learners as above (one training run each), evaluated three ways: "
+        "`none` gives each test session to the learner as it is (the Table I / II evaluation); `session` first "
+        "standardizes the session with its own per-feature mean and variance and maps it onto those of every "
+        "training row (`SessionAligner(mode=\"session\")`, the first pipeline step, before the projection); "
+        "`causal` does the same frame by frame with the moments of the session's frames so far, as a robot can "
+        "online (`mode=\"causal\"`; the first frames of a session, fewer than its `warm_up`, pass unchanged). "
+        "Each predict call is one test session, its frames in time order; the neural baselines get the same "
+        "aligned, projected rows. `session` and `causal` are evaluated after the last task only (their "
+        "lines in `sessions.csv` are empty before it). "
         f"`{DDA_MODE}`: SLAM trained behind D-DA, whose style-truncated output is also used at inference.",
         "",
-        "### All accuracy after the last task",
+        "All accuracy after the last task:",
         "",
-        table3_final(results, n_tasks).to_markdown(floatfmt=".2f"),
-        "",
-        "### Every task",
-        "",
-        _markdown(format_table(mean, spread, headers, index), len(index)),
+        shown.to_markdown(disable_numparse=True, colalign=("left",) + ("right",) * shown.shape[1]),
         "",
     ]
 

@@ -72,30 +72,31 @@ def test_quick_run_results_json(quick_run):
 def test_quick_run_table3_has_every_run_under_every_test_time_mode(quick_run):
     _, out = quick_run
     table3 = pd.read_csv(out / "table3.csv")
-    assert list(table3.columns[:5]) == ["table", "da_mode", "test_time", "method", "metric"]
+    assert list(table3.columns) == ["table", "da_mode", "test_time", "method", "metric", "T05"]
     runs = [["No DA", "ACIL (original, one-hot)"], ["No DA", "SLAM (Full, Proposed)"], ["Analytic A-DDA", "SLAM (Full, Proposed)"]]
     assert table3[["da_mode", "method"]].drop_duplicates().values.tolist() == runs
-    assert len(table3) == len(runs) * 3 * 2
-    for (da_mode, method), lines in table3.groupby(["da_mode", "method"], sort=False):
-        assert lines.test_time.tolist() == ["none", "none", "session", "session", "causal", "causal"]
+    assert len(table3) == len(runs) * 3
+    for _, lines in table3.groupby(["da_mode", "method"], sort=False):
+        assert lines.test_time.tolist() == ["none", "session", "causal"]
+    assert np.all((table3.T05 >= 0) & (table3.T05 <= 100))
     # "none" is the Table I / II evaluation of the same run
-    tasks = [c for c in table3.columns if c.startswith("T")]
-    none = table3[table3.test_time == "none"].drop(columns=["table", "test_time"]).reset_index(drop=True)
-    earlier = pd.concat([pd.read_csv(out / "table1.csv"), pd.read_csv(out / "table2.csv")])
-    earlier = earlier.drop(columns="table").drop_duplicates(["da_mode", "method", "metric"])
-    merged = none.merge(earlier, on=["da_mode", "method", "metric"], suffixes=("", "_earlier"))
-    assert len(merged) == len(none)
-    np.testing.assert_allclose(merged[tasks].to_numpy(), merged[[f"{t}_earlier" for t in tasks]].to_numpy())
+    none = table3[table3.test_time == "none"].set_index(["da_mode", "method"]).T05
+    earlier = pd.concat([pd.read_csv(out / "table1.csv"), pd.read_csv(out / "table2.csv")]).query("metric == 'All'")
+    earlier = earlier.drop_duplicates(["da_mode", "method"]).set_index(["da_mode", "method"]).T05
+    np.testing.assert_allclose(none.to_numpy(), earlier.loc[none.index].to_numpy())
     assert (out / "test_time.png").read_bytes()[:4] == b"\x89PNG"
     text = (out / "report.md").read_text()
-    assert "## Table III — test-time alignment" in text
+    assert "## Table III — test-time alignment" in text and "causal: All T05" in text
     payload = json.loads((out / "results.json").read_text())
-    modes = [(m["id"], m["test_time"]) for m in payload["methods"] if m["row"] == "SLAM (Full, Proposed)" and m["da_mode"] == "No DA"]
-    assert modes == [
+    slam = [m for m in payload["methods"] if m["row"] == "SLAM (Full, Proposed)" and m["da_mode"] == "No DA"]
+    assert [(m["id"], m["test_time"]) for m in slam] == [
         ("SLAM (Full, Proposed)", "none"),
         ("SLAM (Full, Proposed) [test-time session]", "session"),
         ("SLAM (Full, Proposed) [test-time causal]", "causal"),
     ]
+    # the aligned evaluations are made after the last task only
+    session = np.asarray(slam[1]["runs"][0]["all_per_session"], dtype=float)
+    assert np.isnan(session[:-1]).all() and not np.isnan(session[-1]).any()
     assert payload["files"]["table3"] == "table3.csv"
 
 

@@ -119,6 +119,26 @@ def test_each_call_predicts_one_whole_session_in_time_order():
         np.testing.assert_array_equal(seen, rows)
 
 
+def test_final_only_evaluations_run_after_the_last_task():
+    calls = []
+
+    def counting(estimator, X):
+        calls.append(len(X))
+        return estimator.predict(X)
+
+    records = run_protocol(RecordingClassifier(), _labelled_stream(), predictors={"every": _predict, "last": counting}, final_only={"last"})
+    assert len(calls) == 2  # one call per session, after task 3 only
+    assert np.isnan(records["last"].all[:2]).all() and np.isnan(records["last"].matrix[:, :2]).all()
+    np.testing.assert_array_equal(records["last"].all[2], records["every"].all[2])
+    np.testing.assert_array_equal(records["last"].session_matrix[2], records["every"].session_matrix[2])
+    with pytest.raises(ValueError, match="final_only"):
+        run_protocol(RecordingClassifier(), _labelled_stream(), predictors={"every": _predict}, final_only={"other"})
+
+
+def _predict(estimator, X):
+    return estimator.predict(X)
+
+
 def test_peak_memory_counts_allocations_of_the_run():
     class Allocating(RecordingClassifier):
         def partial_fit(self, X, y, classes=None):

@@ -234,8 +234,9 @@ def test_tables_one_and_two_ignore_test_time_evaluations(results, aligned_result
 
 def test_table3_rows_modes_and_values(aligned_results):
     frame = table3(aligned_results, N_TASKS)
-    assert list(frame.columns) == ["table", "da_mode", "test_time", "method", "metric", "T01", "T02", "T03"]
-    lines = frame[frame.metric == "All"][["method", "da_mode", "test_time"]].values.tolist()
+    assert list(frame.columns) == ["table", "da_mode", "test_time", "method", "metric", "T03"]
+    assert set(frame.metric) == {"All"}
+    lines = frame[["method", "da_mode", "test_time"]].values.tolist()
     # runs without training-time DA first, in Table I order; each run's test-time modes in order;
     # Vanilla and ACIL have no test-time evaluation here, so they are not in Table III
     assert lines == [
@@ -248,12 +249,10 @@ def test_table3_rows_modes_and_values(aligned_results):
         ["SLAM (Full, Proposed)", "Vanilla DA", "none"],
         ["SLAM (Full, Proposed)", "Vanilla DA", "session"],
     ]
-    session = frame[(frame.method == "SLAM (Full, Proposed)") & (frame.test_time == "session") & (frame.da_mode == "No DA")]
-    # level 0.9: Seen 0.9 - 0.1 t - 0.1 (session mean), All = Seen * (t + 1) / 3
-    np.testing.assert_allclose(session[session.metric == "Seen"][["T01", "T02", "T03"]].to_numpy()[0], [80, 70, 60])
-    none = frame[(frame.method == "LwF") & (frame.test_time == "none")].drop(columns=["table", "test_time"])
-    table1_lwf = table1(aligned_results, N_TASKS).query("method == 'LwF'").drop(columns="table")
-    np.testing.assert_allclose(none.filter(like="T0").to_numpy(), table1_lwf.filter(like="T0").to_numpy())
+    # All after the last task = session-mean Seen there: level - 0.2 - 0.1 (the levels of the fixture)
+    np.testing.assert_allclose(frame.T03.to_numpy(), [10, 15, 20, 50, 60, 55, 50, 40])
+    table1_lwf = table1(aligned_results, N_TASKS).query("method == 'LwF' and metric == 'All'")
+    assert frame.T03.iloc[0] == pytest.approx(table1_lwf.T03.item())
 
 
 def test_table3_final_has_one_column_per_test_time_mode(aligned_results):
@@ -270,9 +269,10 @@ def test_table3_final_has_one_column_per_test_time_mode(aligned_results):
 def test_reports_carry_table3(tmp_path, aligned_results, info):
     text = markdown_report(aligned_results, info, load_paper_tables())
     assert "## Table III — test-time alignment" in text and "session: All T03" in text
+    assert "60.00 ± 0.00" in text  # two seeds in info: mean ± spread
     write_reports(aligned_results, info, {}, tmp_path)
     table = pd.read_csv(tmp_path / "table3.csv")
-    assert len(table) == 8 * 2 and set(table.test_time) == {"none", "session", "causal"}
+    assert len(table) == 8 and set(table.test_time) == {"none", "session", "causal"}
     assert (tmp_path / "table3_spread.csv").is_file()
     assert (tmp_path / "test_time.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     payload = json.loads((tmp_path / "results.json").read_text())

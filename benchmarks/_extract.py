@@ -8,6 +8,7 @@ ImageNet mean and standard deviation.
 
 import importlib
 import logging
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -114,15 +115,18 @@ def extract_features(paths, model, *, batch_size=32, resize=256, crop=224, devic
 
     The model gets batches of preprocessed images and returns one vector per image
     (a tensor of shape (B, D); a tuple's first element; larger outputs are flattened
-    per image).
+    per image). ``progress`` shows a bar when stderr is a terminal and logs a line
+    every tenth of the batches otherwise (no escape codes in a redirected log).
     """
     import torch
     from tqdm.auto import tqdm
 
     rows = []
     starts = range(0, len(paths), batch_size)
+    on_terminal = progress and sys.stderr.isatty()
+    log_every = max(1, len(starts) // 10)
     with torch.inference_mode():
-        for start in tqdm(starts, desc="batches", unit="batch", disable=not progress):
+        for done, start in enumerate(tqdm(starts, desc="batches", unit="batch", disable=not on_terminal), 1):
             batch = torch.stack(
                 [preprocess(read_image(p), resize=resize, crop=crop) for p in paths[start : start + batch_size]]
             )
@@ -130,6 +134,8 @@ def extract_features(paths, model, *, batch_size=32, resize=256, crop=224, devic
             if isinstance(out, (tuple, list)):
                 out = out[0]
             rows.append(out.reshape(out.shape[0], -1).to("cpu", torch.float32).numpy())
+            if progress and not on_terminal and (done % log_every == 0 or done == len(starts)):
+                logger.info("batches %d/%d (%d images)", done, len(starts), min(start + batch_size, len(paths)))
     if not rows:
         raise ValueError("No images to extract.")
     widths = {r.shape[1] for r in rows}

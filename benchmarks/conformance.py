@@ -1,5 +1,7 @@
 """``python -m benchmarks conformance``: sklearn's ``check_estimator`` on every public estimator.
 
+Also runs as ``python -m benchmarks.conformance``.
+
 Each public estimator class of ``sklearn_acil`` and ``baselines`` (the names in
 their ``__all__``) is built with its defaults and run through
 ``sklearn.utils.estimator_checks.check_estimator(..., on_fail=None)``, which returns
@@ -8,14 +10,17 @@ declare (see `expected_failed_checks`); they show as ``xfail`` with their reason
 """
 
 import argparse
+import difflib
 import importlib
 import inspect
 import json
 import logging
+import sys
+import time
 import warnings
 from pathlib import Path
 
-__all__ = ["public_estimators", "expected_failed_checks", "conformance_table", "main"]
+__all__ = ["public_estimators", "expected_failed_checks", "iter_conformance", "conformance_table", "main"]
 
 logger = logging.getLogger(__name__)
 
@@ -100,6 +105,44 @@ def _check_one(estimator):
         )
 
 
+def _check_record(package, name, estimator):
+    """``(summary row, failure details)`` of one estimator's checks."""
+    started = time.perf_counter()
+    records = _check_one(estimator)
+    counts = {status: 0 for status in ("passed", "failed", "xfail", "skipped")}
+    failures = []
+    for record in records:
+        counts[record["status"]] = counts.get(record["status"], 0) + 1
+        if record["status"] == "failed":
+            failures.append(
+                {
+                    "package": package,
+                    "estimator": name,
+                    "check": record["check_name"],
+                    "error": f"{type(record['exception']).__name__}: {record['exception']}"[:500],
+                }
+            )
+    row = {
+        "package": package,
+        "estimator": name,
+        "status": "ok" if counts["failed"] == 0 else "FAILED",
+        **counts,
+        "seconds": round(time.perf_counter() - started, 1),
+        "note": ", ".join(sorted({f["check"] for f in failures})),
+    }
+    return row, failures
+
+
+def iter_conformance(found):
+    """Yield ``(summary row, failure details)`` per entry of `public_estimators`, as each finishes."""
+    for package, name, instance in found:
+        if isinstance(instance, str):
+            yield {"package": package, "estimator": name or "-", "status": "not checked", "note": instance}, []
+            continue
+        logger.info("checking %s.%s", package, name)
+        yield _check_record(package, name, instance)
+
+
 def conformance_table(packages=PACKAGES, names=None):
     """Run the checks; returns ``(summary rows, failure details)`` as lists of dicts.
 
@@ -109,42 +152,44 @@ def conformance_table(packages=PACKAGES, names=None):
     names : set of str or None
         Restrict to these class names.
     """
+    found = [entry for entry in public_estimators(packages) if names is None or entry[1] in names]
     rows, failures = [], []
-    for package, name, instance in public_estimators(packages):
-        if names is not None and name not in names:
-            continue
-        if isinstance(instance, str):
-            rows.append({"package": package, "estimator": name or "-", "status": "not checked", "note": instance})
-            continue
-        logger.info("checking %s.%s", package, name)
-        records = _check_one(instance)
-        counts = {status: 0 for status in ("passed", "failed", "xfail", "skipped")}
-        for record in records:
-            counts[record["status"]] = counts.get(record["status"], 0) + 1
-            if record["status"] == "failed":
-                failures.append(
-                    {
-                        "package": package,
-                        "estimator": name,
-                        "check": record["check_name"],
-                        "error": f"{type(record['exception']).__name__}: {record['exception']}"[:500],
-                    }
-                )
-        failed = sorted({f["check"] for f in failures if f["estimator"] == name and f["package"] == package})
-        rows.append(
-            {
-                "package": package,
-                "estimator": name,
-                "status": "ok" if counts["failed"] == 0 else "FAILED",
-                **counts,
-                "note": ", ".join(failed),
-            }
-        )
+    for row, failed in iter_conformance(found):
+        rows.append(row)
+        failures.extend(failed)
     return rows, failures
 
 
+def _render(rows, failures):
+    import pandas as pd
+
+    table = pd.DataFrame(rows).fillna("")
+    return "\n".join(
+        ["check_estimator(..., on_fail=None) per public estimator", "", table.to_markdown(index=False), ""]
+        + (["Failures:", "", pd.DataFrame(failures).to_markdown(index=False), ""] if failures else [])
+    )
+
+
+def _write(out, rows, failures, complete):
+    (out / "conformance.md").write_text(_render(rows, failures), encoding="utf-8")
+    payload = {"complete": complete, "estimators": rows, "failures": failures}
+    (out / "conformance.json").write_text(json.dumps(payload, indent=1), encoding="utf-8")
+
+
+def _line(row):
+    if row["status"] == "not checked":
+        return f"{row['package']}.{row['estimator']}: not checked ({row['note']})"
+    counts = ", ".join(f"{row[k]} {k}" for k in ("passed", "failed", "xfail", "skipped"))
+    failed = f"; failed: {row['note']}" if row["note"] else ""
+    return f"{row['package']}.{row['estimator']}: {row['status']} ({counts}) in {row['seconds']:.1f} s{failed}"
+
+
 def build_parser():
-    parser = argparse.ArgumentParser(prog="python -m benchmarks conformance", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks conformance",
+        description=__doc__.splitlines()[0].split(": ", 1)[1].replace("``", ""),
+        epilog="Each estimator's result is printed as it finishes; the files are rewritten after each one.",
+    )
     parser.add_argument("--estimators", help="comma-separated class names to check (default: all)")
     parser.add_argument("--packages", default=",".join(PACKAGES), help="packages to scan (default: %(default)s)")
     parser.add_argument("--out", default="results", help="directory for conformance.md / .json (default results)")
@@ -152,34 +197,44 @@ def build_parser():
 
 
 def main(argv=None):
-    """Print the conformance table; exit status 1 if any check failed."""
-    import pandas as pd
-
+    """Print each estimator's result as it finishes, then the table; exit status 1 if any check failed."""
     args = build_parser().parse_args(argv)
-    names = None if not args.estimators else {n.strip() for n in args.estimators.split(",") if n.strip()}
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    names = None if not args.estimators else [n.strip() for n in args.estimators.split(",") if n.strip()]
     packages = tuple(p.strip() for p in args.packages.split(",") if p.strip())
-    rows, failures = conformance_table(packages, names)
-    if names is not None:
-        missing = names - {r["estimator"] for r in rows}
-        if missing:
-            logger.error("No public estimator named %s in %s.", ", ".join(sorted(missing)), ", ".join(packages))
-            return 2
-    table = pd.DataFrame(rows).fillna("")
-    text = "\n".join(
-        [
-            "check_estimator(..., on_fail=None) per public estimator",
-            "",
-            table.to_markdown(index=False),
-            "",
-        ]
-        + (["Failures:", "", pd.DataFrame(failures).to_markdown(index=False), ""] if failures else [])
-    )
-    print(text)
+    if names == [] or not packages:
+        logger.error("--estimators and --packages need at least one name.")
+        return 2
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "conformance.md").write_text(text, encoding="utf-8")
-    (out / "conformance.json").write_text(json.dumps({"estimators": rows, "failures": failures}, indent=1), encoding="utf-8")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        logger.error("--out %s: cannot create it (%s).", out, exc.strerror or exc)
+        return 2
+    found = public_estimators(packages)
+    if names is not None:
+        known = sorted({name for _, name, _ in found if name is not None})
+        for name in names:
+            if name not in known:
+                close = difflib.get_close_matches(name, known, n=3)
+                hint = f" Did you mean {' or '.join(close)}?" if close else ""
+                logger.error("No public estimator named %s in %s.%s", name, ", ".join(packages), hint)
+                return 2
+        found = [entry for entry in found if entry[1] in names]
+    rows, failures = [], []
+    for row, failed in iter_conformance(found):
+        print(_line(row), flush=True)
+        rows.append(row)
+        failures.extend(failed)
+        _write(out, rows, failures, complete=False)
+    _write(out, rows, failures, complete=True)
+    print()
+    print(_render(rows, failures))
     for row in rows:
         if row["status"] == "not checked":
             logger.warning("%s.%s not checked: %s", row["package"], row["estimator"], row["note"])
     return 1 if any(r["status"] == "FAILED" for r in rows) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

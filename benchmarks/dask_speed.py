@@ -1,4 +1,4 @@
-"""``python -m benchmarks.dask_speed``: rows/s of ``dask_partial_fit`` against ``partial_fit``.
+"""``python -m benchmarks dask-speed`` (or ``python -m benchmarks.dask_speed``): rows/s of ``dask_partial_fit`` against ``partial_fit``.
 
 A seeded ``dask.array`` stream (default 10^6 x 384 in chunks of 50,000 rows, C = 100)
 is learned three ways, for one-hot ACIL and for SLAM:
@@ -18,13 +18,14 @@ shared: rerun before reading much into the ratios.
 
 import argparse
 import logging
+import sys
 import time
 
 import numpy as np
 
-from sklearn_acil import ACILClassifier, SLAMClassifier
+__all__ = ["build_parser", "main"]
 
-__all__ = ["main"]
+METHODS = ("acil", "slam")
 
 
 def _stream(n_rows, n_features, n_classes, chunk):
@@ -62,16 +63,39 @@ def _through_dask(make, X, y, classes, first_in_memory):
     return est, time.perf_counter() - start
 
 
+def _method_list(text):
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    unknown = [name for name in names if name not in METHODS]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(f"choose from {', '.join(METHODS)}; got {text!r}")
+    return names
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks dask-speed",
+        description=__doc__.split("\n\n")[0].split(": ", 1)[1].replace("``", ""),
+        epilog="Needs dask[distributed] (pip install 'sklearn-acil[dask]').",
+    )
+    parser.add_argument("--rows", type=int, default=1_000_000, help="rows of the stream (default 1000000)")
+    parser.add_argument("--features", type=int, default=384, help="width of the rows (default 384)")
+    parser.add_argument("--classes", type=int, default=100, help="number of classes (default 100)")
+    parser.add_argument("--chunk", type=int, default=50_000, help="rows per dask chunk (default 50000)")
+    parser.add_argument("--workers", type=int, default=2, help="single-threaded worker processes (default 2)")
+    parser.add_argument(
+        "--methods", type=_method_list, default=list(METHODS), help="comma-separated, of acil, slam (default both)"
+    )
+    return parser
+
+
 def main(argv=None):
-    """Run the measurements and print one line per method and path."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.dask_speed", description=__doc__)
-    parser.add_argument("--rows", type=int, default=1_000_000)
-    parser.add_argument("--features", type=int, default=384)
-    parser.add_argument("--classes", type=int, default=100)
-    parser.add_argument("--chunk", type=int, default=50_000)
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--methods", default="acil,slam")
+    """Run the measurements and print one line per method and path; returns the exit status."""
+    parser = build_parser()
     args = parser.parse_args(argv)
+    if min(args.rows, args.features, args.classes, args.chunk, args.workers) < 1:
+        parser.error("--rows, --features, --classes, --chunk and --workers must be positive.")
+
+    from sklearn_acil import ACILClassifier, SLAMClassifier
 
     from distributed import Client, LocalCluster, wait
 
@@ -96,7 +120,7 @@ def main(argv=None):
             (f"dask_partial_fit, {args.workers} workers, generated lazily", _through_dask, X, y),
             (f"dask_partial_fit, {args.workers} workers, persisted", _through_dask, X_kept, y_kept),
         ]
-        for name in args.methods.split(","):
+        for name in args.methods:
             make, first_in_memory = makers[name]
             timed_rows = args.rows - (args.chunk if first_in_memory else 0)
             learned = []
@@ -116,7 +140,8 @@ def main(argv=None):
                 )
                 print(f"acil  max relative gap of W, Dask calls vs in-memory stream: {gap:.1e}")
             del learned
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

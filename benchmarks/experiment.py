@@ -2,8 +2,9 @@
 
 `run_methods` is the loop of ``python -m benchmarks``: one `run_protocol` per method
 and seed, in this process or spread over several, progress bars over runs and
-tasks, a failure in one method logged and recorded without stopping the others. `MethodResult` holds one table row's runs and
-its metrics, averaged over sessions, then mean and spread over seeds.
+tasks, a failure in one method logged and recorded without stopping the others.
+`MethodResult` holds one table row's runs (or why it has none); the reductions over
+sessions and seeds are made once, by `results.from_method_results`.
 """
 
 import functools
@@ -13,13 +14,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .metrics import (
-    average_forgetting,
-    average_incremental_accuracy,
-    backward_transfer,
-    mean_and_spread,
-    mean_over_sessions,
-)
 from .protocol import run_protocol
 from ._threads import limited_threads
 from .registry import BuildContext
@@ -65,48 +59,6 @@ class MethodResult:
     @property
     def ok(self):
         return self.status == "ok" and bool(self.records)
-
-    def _per_seed(self, name):
-        return np.array([mean_over_sessions(getattr(record, name), axis=1) for record in self.records])
-
-    def seen(self):
-        """Session-averaged Seen accuracy per task: (mean, spread) over seeds."""
-        return mean_and_spread(self._per_seed("seen"))
-
-    def all(self):
-        """Session-averaged All accuracy per task: (mean, spread) over seeds."""
-        return mean_and_spread(self._per_seed("all"))
-
-    def session_seen(self):
-        """Seen accuracy per task and session, mean over seeds (tasks x sessions)."""
-        return np.mean([record.seen for record in self.records], axis=0)
-
-    def session_all(self):
-        """All accuracy per task and session, mean over seeds (tasks x sessions)."""
-        return np.mean([record.all for record in self.records], axis=0)
-
-    def matrix(self):
-        """Accuracy matrix averaged over sessions, then over seeds (tasks x tasks)."""
-        return np.mean([record.session_matrix for record in self.records], axis=0)
-
-    def scalar_metrics(self):
-        """Average incremental accuracy, forgetting, backward transfer, time and memory.
-
-        Forgetting and transfer are computed per seed on the session-averaged
-        accuracy matrix. Returns ``{name: (mean, spread)}`` over seeds. The
-        accuracy metrics are NaN for an evaluation made after the last task only.
-        """
-        seen = self._per_seed("seen")
-        values = {
-            "average_incremental_accuracy": [average_incremental_accuracy(s) for s in seen],
-            "average_forgetting": [average_forgetting(r.session_matrix) for r in self.records],
-            "backward_transfer": [backward_transfer(r.session_matrix) for r in self.records],
-            "wall_time_s": [r.wall_time for r in self.records],
-            "fit_time_s": [r.fit_time for r in self.records],
-            "predict_time_s": [r.predict_time for r in self.records],
-            "peak_memory_mb": [r.peak_memory / 2**20 for r in self.records],
-        }
-        return {name: tuple(float(v) for v in mean_and_spread(vals)) for name, vals in values.items()}
 
 
 def _run_one(method, rows, seed, stream, quick, projection_dim, n_threads, queue=None, report=None):
@@ -189,7 +141,8 @@ def run_methods(selection, stream, *, seeds=(0,), quick=False, projection_dim=38
     projection_dim : int
         JL target width (384 in the paper).
     progress : bool
-        Show tqdm bars over runs and tasks on stderr.
+        Show tqdm bars over runs and tasks on stderr; otherwise log one line per
+        finished run (a redirected log gets no terminal escape codes).
     n_jobs : int
         Runs spread over this many processes (joblib); 1 runs them here, in order.
         Every run is seeded on its own, so the results do not depend on ``n_jobs``.
@@ -231,11 +184,13 @@ def run_methods(selection, stream, *, seeds=(0,), quick=False, projection_dim=38
             finished = ((key, _run_one(*args, report=tasks_bar.update)) for key, args in jobs)
         else:
             finished = _parallel_outcomes(jobs, n_jobs, tasks_bar)
-        for key, outcome in finished:
+        for done, (key, outcome) in enumerate(finished, 1):
             method, rows, _ = runs[key[0]]
             label = ", ".join(method.row_id(row) for row in rows)
             runs_bar.set_postfix_str(f"{label} (seed {key[1]})")
             runs_bar.update()
+            if not progress and outcome[0] != "failed":
+                logger.info("run %d/%d done: %s, seed %d", done, len(jobs), label, key[1])
             if outcome[0] == "failed":
                 logger.error("%s failed on seed %d:\n%s", label, key[1], outcome[2])
             outcomes[key] = outcome

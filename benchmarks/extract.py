@@ -1,8 +1,8 @@
-"""``python -m benchmarks.extract``: a feature table from an image folder and a torch backbone.
+"""``python -m benchmarks extract`` (or ``python -m benchmarks.extract``): a feature table from an image folder and a torch backbone.
 
 Usage::
 
-    python -m benchmarks.extract IMAGES_DIR OUT.parquet [--model dinov2_vitl14] [--manifest CSV]
+    python -m benchmarks extract IMAGES_DIR OUT.parquet [--model dinov2_vitl14] [--manifest CSV]
         [--batch-size 32] [--device cpu] [--resize 256] [--crop 224] [--weights STATE]
         [--hub-repo facebookresearch/dinov2] [--train-session S] [--no-progress]
 
@@ -30,25 +30,23 @@ import logging
 import sys
 from pathlib import Path
 
-import pandas as pd
-
-from sklearn_acil.datasets import save_feature_table
-from sklearn_acil.datasets._feature_table import META_COLUMNS, SPLITS, feature_names
-
 from ._extract import DINOV2_HUB, extract_features, load_backbone
 
 logger = logging.getLogger("benchmarks.extract")
 
 MANIFEST_COLUMNS = ("file", "session", "timestamp", "x", "y", "heading")
+SPLITS = ("train", "test")  # the split values load_feature_table accepts
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp"}
 
 
 def read_manifest(images_dir, manifest=None, train_session=None):
     """The manifest as a frame with a ``split`` column, after checking it against the folder."""
+    import pandas as pd
+
     images_dir = Path(images_dir)
     manifest = Path(manifest) if manifest is not None else images_dir / "manifest.csv"
     if not manifest.is_file():
-        raise ValueError(f"No manifest: {manifest} does not exist; see python -m benchmarks.extract --help.")
+        raise ValueError(f"No manifest: {manifest} does not exist; see python -m benchmarks extract --help.")
     frame = pd.read_csv(manifest, dtype={"file": str, "session": str, "split": str})
     missing = [c for c in MANIFEST_COLUMNS if c not in frame.columns]
     if missing:
@@ -98,8 +96,10 @@ def extract(
 ):
     """Extract the descriptors of every image in the manifest and write the feature table.
 
-    Returns the table (a DataFrame) written to ``out``.
+    Returns the descriptors written to ``out`` (float32, one row per manifest row).
     """
+    from sklearn_acil.datasets import save_feature_table
+
     table = read_manifest(images_dir, manifest, train_session)
     backbone = load_backbone(model, hub_repo=hub_repo, weights=weights, device=device)
     paths = [Path(images_dir) / f for f in table["file"]]
@@ -107,19 +107,15 @@ def extract(
     features = extract_features(
         paths, backbone, batch_size=batch_size, resize=resize, crop=crop, device=device, progress=progress
     )
-    meta = [c for c in (*META_COLUMNS, "place") if c in table.columns]
-    columns = feature_names(features.shape[1])
-    frame = pd.concat(
-        [table[meta].reset_index(drop=True), pd.DataFrame(features, columns=columns)], axis=1
-    )
-    save_feature_table(frame, out)
-    logger.info("Wrote %d rows of %d features to %s.", len(frame), features.shape[1], out)
-    return frame
+    meta = [c for c in ("session", "split", "timestamp", "x", "y", "heading", "place") if c in table.columns]
+    save_feature_table(table[meta], out, features=features)
+    logger.info("Wrote %d rows of %d features to %s.", len(table), features.shape[1], out)
+    return features
 
 
 def build_parser():
     parser = argparse.ArgumentParser(
-        prog="python -m benchmarks.extract",
+        prog="python -m benchmarks extract",
         description="Turn an image folder with a session/position manifest into a feature table.",
     )
     parser.add_argument("images_dir", metavar="IMAGES_DIR", help="folder of images (and, by default, manifest.csv)")

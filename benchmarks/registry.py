@@ -18,8 +18,10 @@ prediction time of 20 runs, past the default run's 4-minute budget.
 """
 
 import copy
+import difflib
 import functools
 import importlib
+import importlib.util
 import logging
 import re
 from dataclasses import dataclass, field
@@ -29,10 +31,18 @@ __all__ = [
     "DDA_MODE",
     "TEST_TIME_MODES",
     "VARIANT_ROWS",
+    "PROPOSED_ROW",
+    "REFERENCE_ROW",
     "BuildContext",
+    "METRICS",
+    "Metric",
     "Method",
     "default_registry",
     "select_rows",
+    "resolve_row",
+    "group_names",
+    "row_ranks",
+    "missing_modules",
     "normalize_name",
     "split_method_list",
 ]
@@ -61,6 +71,67 @@ VARIANT_ROWS = {
 }
 
 REFERENCE_ROW = "ACIL (original, one-hot)"
+#: The paper's proposed method: drawn boldest, and the default heatmap.
+PROPOSED_ROW = VARIANT_ROWS["slam"]
+
+
+@dataclass(frozen=True)
+class Metric:
+    """A run-level metric of the summary table and ``results.json``.
+
+    Adding a metric is a function in `benchmarks.metrics` and one entry of `METRICS`.
+
+    Attributes
+    ----------
+    name : str
+        Key under ``metrics`` in ``results.json``.
+    column : str
+        Column of ``summary.csv`` (in percent, or points, of the fraction).
+    of : {"seen", "matrix"}
+        What the function takes, per seed: the session-averaged Seen accuracy per
+        task, or the session-averaged accuracy matrix a[t, j].
+    function : str
+        Name of the function in `benchmarks.metrics` (looked up when used, so that
+        the registry imports nothing).
+    description : str
+        One clause for the report's note on the summary table.
+    """
+
+    name: str
+    column: str
+    of: str
+    function: str
+    description: str
+
+    def compute(self, values):
+        from . import metrics
+
+        return getattr(metrics, self.function)(values)
+
+
+METRICS = (
+    Metric(
+        "average_incremental_accuracy",
+        "avg_incremental_acc",
+        "seen",
+        "average_incremental_accuracy",
+        "avg_incremental_acc: mean Seen over tasks (step 1 included)",
+    ),
+    Metric(
+        "average_forgetting",
+        "avg_forgetting",
+        "matrix",
+        "average_forgetting",
+        "avg_forgetting: Chaudhry et al., on the session-averaged accuracy matrix, in points",
+    ),
+    Metric(
+        "backward_transfer",
+        "backward_transfer",
+        "matrix",
+        "backward_transfer",
+        "backward_transfer: mean of a[T, j] - a[j, j] on the same matrix, in points",
+    ),
+)
 
 
 @dataclass(frozen=True)
@@ -109,9 +180,12 @@ class Method:
     build : callable
         ``build(context: BuildContext) -> estimator`` with ``partial_fit(X, y,
         classes=...)`` and ``predict``.
-    predictors : dict of str -> callable, default=None
-        ``{row: f(estimator, X) -> y_pred}`` when the rows are several views of one
-        run; None means ``estimator.predict`` for the single row.
+    heads : dict of str -> dict, default=None
+        ``{row: parameters}`` when one training run has several evaluable heads
+        (CL-SLAM's expert and generalizer): each row predicts with a view of the
+        fitted final estimator that has these parameters (`predict_head`); the
+        fitted estimator itself is never changed. None: ``estimator.predict`` for
+        the single row.
     aliases : dict of str -> tuple of str
         Short names per row accepted by ``--methods``.
     requires : callable or None
@@ -124,16 +198,20 @@ class Method:
         ``SessionAligner``; empty means one evaluation, ``"none"``, of the
         learner as built. Modes other than ``"none"`` are evaluated after the
         last task only.
+    modules : tuple of str
+        Top-level modules the method needs (``torch``, ``skorch``), which
+        `missing_modules` looks for without importing them (``--list``).
     """
 
     rows: tuple
     da_mode: str
     family: str
     build: object
-    predictors: dict = None
+    heads: dict = None
     aliases: dict = field(default_factory=dict)
     requires: object = None
     test_time: tuple = ()
+    modules: tuple = ()
 
     @property
     def unavailable(self):
@@ -155,16 +233,21 @@ class Method:
         """The test-time modes of the run's evaluations (``("none",)`` without a ``SessionAligner``)."""
         return self.test_time or ("none",)
 
+    def predictor(self, row):
+        """``f(estimator, X) -> y_pred`` that evaluates ``row`` of a fitted run (its head, if it has several)."""
+        if self.heads is None:
+            return _predict
+        return functools.partial(predict_head, params=self.heads[row])
+
     def evaluations(self, rows):
         """``{(row, test_time): f(estimator, X) -> y_pred}`` for `run_protocol`'s ``predictors``.
 
         Every row asked for, under every test-time mode of the run: all of them
         evaluations of one training run.
         """
-        predictors = self.predictors or {}
         evaluations = {}
         for row in rows:
-            predict = predictors.get(row, _predict)
+            predict = self.predictor(row)
             for mode in self.test_time_modes:
                 evaluations[row, mode] = predict if not self.test_time else _under_test_time(mode, predict)
         return evaluations
@@ -199,6 +282,42 @@ def _under_test_time(mode, predict):
         return predict(rest, X if mode == "none" else _session_aligned(aligner, mode, X))
 
     return evaluate
+def _with_params(estimator, params):
+    """A view of a fitted estimator with other parameters, sharing every fitted attribute.
+
+    The estimator is not changed: the view is a shallow copy (a pipeline's view has
+    its own ``steps`` list whose last step is the view of the final estimator). The
+    copy is made from ``__dict__`` rather than ``copy.copy``, which for a skorch net
+    goes through its pickling hooks and copies the torch modules.
+    """
+    if hasattr(estimator, "steps"):
+        view = copy.copy(estimator)
+        name, final = estimator.steps[-1]
+        view.steps = [*estimator.steps[:-1], (name, _with_params(final, params))]
+        return view
+    unknown = sorted(set(params) - set(estimator.get_params(deep=False)))
+    if unknown:
+        raise ValueError(f"{type(estimator).__name__} has no parameters {unknown}.")
+    view = object.__new__(type(estimator))
+    view.__dict__.update(estimator.__dict__)
+    for key, value in params.items():
+        setattr(view, key, value)
+    return view
+
+
+def predict_head(estimator, X, params):
+    """Predictions of one head of a fitted run: ``estimator`` seen with ``params`` (not changed).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn.linear_model import SGDClassifier
+    >>> X, y = np.arange(8.0).reshape(-1, 1), np.array([0, 0, 0, 0, 1, 1, 1, 1])
+    >>> clf = SGDClassifier(random_state=0).fit(X, y)
+    >>> predict_head(clf, X, {"verbose": 1}).shape, clf.verbose
+    ((8,), 0)
+    """
+    return _with_params(estimator, params).predict(X)
 
 
 def normalize_name(name):
@@ -280,16 +399,25 @@ def _reference_builder(context):
     return _with_session_aligner(TEST_TIME_MODES, classifier)
 
 
-# Table row, class in ``baselines``, short alias, parameters under --quick.
+# Table row, class in ``baselines``, short alias; a run with several heads lists, per
+# row, its own alias and the parameters that select the head.
 _BASELINES = (
-    ("Fine-tune", "FineTuneClassifier", "finetune"),
-    ("CL-SLAM", "CLSLAMClassifier", "clslam"),
-    ("CLEAR", "CLEARClassifier", "clear"),
-    ("DER/ER++", "DERClassifier", "der"),
-    ("HAT", "HATClassifier", "hat"),
-    ("LwF", "LwFClassifier", "lwf"),
-    ("PROL", "PROLClassifier", "prol"),
-    ("DualLoRA", "DualLoRAClassifier", "duallora"),
+    ("Fine-tune", "FineTuneClassifier", "finetune", None),
+    (
+        "CL-SLAM",
+        "CLSLAMClassifier",
+        "clslam",
+        {
+            "CL-SLAM (Expert)": ("clslam-expert", {"predict_with": "expert"}),
+            "CL-SLAM (Generalizer)": ("clslam-generalizer", {"predict_with": "generalizer"}),
+        },
+    ),
+    ("CLEAR", "CLEARClassifier", "clear", None),
+    ("DER/ER++", "DERClassifier", "der", None),
+    ("HAT", "HATClassifier", "hat", None),
+    ("LwF", "LwFClassifier", "lwf", None),
+    ("PROL", "PROLClassifier", "prol", None),
+    ("DualLoRA", "DualLoRAClassifier", "duallora", None),
 )
 
 #: Epochs per task (per ``partial_fit`` call) of the neural baselines and of D-DA under
@@ -314,20 +442,6 @@ def _baseline_builder(class_name):
         return _with_session_aligner(TEST_TIME_MODES, *steps)
 
     return build
-
-
-def _clslam_predictors():
-    """CL-SLAM's two rows from one run: ``predict_with`` picks the expert or the generalizer."""
-
-    def head(which):
-        def predict(estimator, X):
-            final = estimator.steps[-1][1] if hasattr(estimator, "steps") else estimator
-            final.set_params(predict_with=which)
-            return estimator.predict(X)
-
-        return predict
-
-    return {"CL-SLAM (Expert)": head("expert"), "CL-SLAM (Generalizer)": head("generalizer")}
 
 
 @functools.lru_cache(maxsize=None)
@@ -357,6 +471,14 @@ def _requires_torch():
     return None if error is None else f"torch cannot be imported ({error})"
 
 
+_BASELINE_MODULES = ("torch", "skorch")
+
+
+def missing_modules(method):
+    """The modules of ``method.modules`` that are not installed, found without importing anything."""
+    return [name for name in method.modules if importlib.util.find_spec(name) is None]
+
+
 def default_registry():
     """All methods of the paper's two tables and of Table III, in report order.
 
@@ -369,30 +491,23 @@ def default_registry():
         variants and SLAM in every training-time DA mode under each test-time mode.
     """
     methods = []
-    for row, class_name, alias in _BASELINES:
-        requires = _requires_baseline(class_name)
-        if class_name == "CLSLAMClassifier":
-            methods.append(
-                Method(
-                    rows=("CL-SLAM (Expert)", "CL-SLAM (Generalizer)"),
-                    da_mode="No DA",
-                    family="baseline",
-                    build=_baseline_builder(class_name),
-                    predictors=_clslam_predictors(),
-                    aliases={"CL-SLAM (Expert)": ("clslam-expert", alias), "CL-SLAM (Generalizer)": ("clslam-generalizer", alias)},
-                    requires=requires,
-                    test_time=TEST_TIME_MODES,
-                )
-            )
-            continue
+    for row, class_name, alias, heads in _BASELINES:
+        if heads is None:
+            rows, aliases = (row,), {row: (alias, class_name.lower())}
+        else:
+            rows = tuple(heads)
+            aliases = {head: (head_alias, alias) for head, (head_alias, _) in heads.items()}
+            heads = {head: params for head, (_, params) in heads.items()}
         methods.append(
             Method(
-                rows=(row,),
+                rows=rows,
                 da_mode="No DA",
                 family="baseline",
                 build=_baseline_builder(class_name),
-                aliases={row: (alias, class_name.lower())},
-                requires=requires,
+                heads=heads,
+                aliases=aliases,
+                requires=_requires_baseline(class_name),
+                modules=_BASELINE_MODULES,
                 test_time=TEST_TIME_MODES,
             )
         )
@@ -438,7 +553,39 @@ _GROUPS = {
 }
 
 
-def select_rows(methods, names=None):
+def row_ranks(methods=None):
+    """``{row id: rank}`` in registry order: the order of every table, plot and listing.
+
+    A run's test-time evaluations (Table III) follow its row, in `TEST_TIME_MODES` order.
+    """
+    methods = default_registry() if methods is None else methods
+    ids = [m.row_id(row, mode) for m in methods for row in m.rows for mode in m.test_time_modes]
+    return {row_id: rank for rank, row_id in enumerate(ids)}
+
+
+def group_names():
+    """The group names ``--methods`` takes (``all``, ``analytic``, ...)."""
+    return tuple(_GROUPS)
+
+
+def _names(methods):
+    """``{normalized name: name as shown}`` of every row id, alias and group."""
+    shown = {normalize_name(group): group for group in _GROUPS}
+    for m in methods:
+        for row in m.rows:
+            for name in (m.row_id(row), *m.aliases.get(row, ())):
+                shown.setdefault(normalize_name(name), name)
+    return shown
+
+
+def _unknown_name_message(name, methods, option):
+    shown = _names(methods)
+    close = difflib.get_close_matches(normalize_name(name), list(shown), n=4, cutoff=0.6)
+    hint = f" Did you mean {' or '.join(repr(shown[c]) for c in close)}?" if close else ""
+    return f"{option}: unknown method {name!r}.{hint} 'python -m benchmarks --list' shows every name."
+
+
+def select_rows(methods, names=None, option="--methods"):
     """Resolve ``--methods`` names to the rows to run.
 
     Parameters
@@ -450,6 +597,8 @@ def select_rows(methods, names=None):
         ``table1``, ``table2``, ``table3``), matched without regard to case or
         spaces. None selects every method. A run with test-time modes is always
         evaluated under all of them (they cost no training).
+    option : str, default="--methods"
+        The option named in error messages.
 
     Returns
     -------
@@ -459,10 +608,13 @@ def select_rows(methods, names=None):
     Raises
     ------
     ValueError
-        If a name matches nothing; the message lists the valid names.
+        If ``names`` is empty, or a name matches nothing; the message suggests the
+        closest names (``difflib``).
     """
     if names is None:
         return [(method, method.rows) for method in methods]
+    if not names:
+        raise ValueError(f"{option} names no method; give at least one name, alias or group (see --list).")
     wanted = {}
     for name in names:
         key = normalize_name(name)
@@ -476,8 +628,22 @@ def select_rows(methods, names=None):
                     if key in candidates:
                         hits.append((m, row))
         if not hits:
-            valid = sorted({rid for m in methods for rid in m.row_ids} | {a for m in methods for v in m.aliases.values() for a in v})
-            raise ValueError(f"Unknown method {name!r}. Valid names: {', '.join(valid)}; groups: {', '.join(_GROUPS)}.")
+            raise ValueError(_unknown_name_message(name, methods, option))
         for m, row in hits:
             wanted.setdefault(id(m), set()).add(row)
     return [(m, tuple(row for row in m.rows if row in wanted[id(m)])) for m in methods if id(m) in wanted]
+
+
+def resolve_row(methods, name, option="--heatmap"):
+    """The row id that one name (row id or alias, as ``--methods`` takes them) stands for.
+
+    Raises
+    ------
+    ValueError
+        If the name matches nothing (with suggestions) or several rows (a group,
+        or ``clslam`` for CL-SLAM's two heads).
+    """
+    rows = [m.row_id(row) for m, selected in select_rows(methods, [name], option) for row in selected]
+    if len(rows) > 1:
+        raise ValueError(f"{option} takes one row; {name!r} names {len(rows)}: {', '.join(rows[:5])}{', ...' if len(rows) > 5 else ''}.")
+    return rows[0]

@@ -100,10 +100,11 @@ def test_quick_run_table3_has_every_run_under_every_test_time_mode(quick_run):
     assert payload["files"]["table3"] == "table3.csv"
 
 
-def test_quick_run_report_labels_paper_numbers(quick_run):
+def test_quick_run_report_leaves_the_paper_out(quick_run):
+    """The small preset has 5 tasks: the paper's T10 NCLT numbers do not stand beside them."""
     _, out = quick_run
     text = (out / "report.md").read_text()
-    assert "paper, NCLT — different data" in text
+    assert "paper, NCLT" not in text and "NCLT numbers are not shown" in text
     assert "not NCLT" in text
 
 
@@ -118,7 +119,8 @@ def test_seeds_give_mean_and_spread(tmp_path):
 def test_unknown_method_is_a_usage_error(tmp_path, caplog):
     with caplog.at_level(logging.ERROR):
         assert main([*QUICK, "--methods", "no-such-method", "--out", str(tmp_path)]) == 2
-    assert "no-such-method" in caplog.text and "slam" in caplog.text
+    # no close name: point to --list rather than print ~80 names
+    assert "unknown method 'no-such-method'. 'python -m benchmarks --list' shows every name." in caplog.text
 
 
 def test_unavailable_baseline_asked_for_fails_loudly(tmp_path, caplog, monkeypatch):
@@ -211,17 +213,21 @@ def test_selection_by_group_alias_and_qualified_name():
     (method, rows), = registry.select_rows(methods, ["clslam-generalizer"])
     assert rows == ("CL-SLAM (Generalizer)",)
     table1 = [rid for m, rows in registry.select_rows(methods, ["table1"]) for rid in map(m.row_id, rows)]
-    assert table1[:9] == [
-        "Fine-tune",
-        "CL-SLAM (Expert)",
-        "CL-SLAM (Generalizer)",
-        "CLEAR",
-        "DER/ER++",
-        "HAT",
-        "LwF",
-        "PROL",
-        "DualLoRA",
-    ]
+    assert table1 == [rid for m in methods if m.da_mode == "No DA" for rid in m.row_ids]
+
+
+def test_registry_order_is_the_papers():
+    """The registry is the one source of order; it follows the paper's tables (its shipped CSV)."""
+    from benchmarks.tables import load_paper_tables
+
+    paper = load_paper_tables()
+    ranks = registry.row_ranks()
+    for table, key in (("table1", "method"), ("table2", "da_mode")):
+        rows = paper[paper.table == table].drop_duplicates(["da_mode", "method"])
+        ids = [m if d == "No DA" else f"{m} [{d}]" for d, m in zip(rows.da_mode, rows.method)]
+        assert all(i in ranks for i in ids), [i for i in ids if i not in ranks]
+        if table == "table1":
+            assert sorted(ids, key=ranks.get) == ids
 
 
 def test_module_entry_point_exit_status(tmp_path):
@@ -232,7 +238,7 @@ def test_module_entry_point_exit_status(tmp_path):
         timeout=300,
     )
     assert completed.returncode == 2
-    assert "Unknown method 'nonexistent'" in completed.stderr
+    assert "unknown method 'nonexistent'" in completed.stderr
 
 
 def test_conformance_command_on_one_estimator(tmp_path, capsys):

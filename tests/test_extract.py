@@ -264,11 +264,11 @@ def test_bad_manifests(tmp_path, backbones, damage, message):
         extract_cli.extract(folder, tmp_path / "out.parquet", model="tiny_backbones:MeanColour", progress=False)
 
 
-def test_command_line_with_progress_bar(tmp_path, backbones):
+def test_command_line_logs_progress_without_a_terminal(tmp_path, backbones):
     _images(tmp_path / "images")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(backbones), os.environ.get("PYTHONPATH", "")]))
     out = tmp_path / "features.parquet"
-    cmd = [sys.executable, "-m", "benchmarks.extract", str(tmp_path / "images"), str(out)]
+    cmd = [sys.executable, "-m", "benchmarks.extract", str(tmp_path / "images"), str(out)]  # the old entry point
     done = subprocess.run(
         cmd + ["--model", "tiny_backbones:MeanColour", "--batch-size", "4"],
         capture_output=True,
@@ -278,7 +278,9 @@ def test_command_line_with_progress_bar(tmp_path, backbones):
         timeout=300,
     )
     assert done.returncode == 0, done.stderr
-    assert "batches" in done.stderr and "3/3" in done.stderr
+    # stderr is a pipe here: plain log lines, no bar and no terminal control characters
+    assert "batches 3/3 (10 images)" in done.stderr
+    assert "\r" not in done.stderr and "\x1b" not in done.stderr
     assert pd.read_parquet(out).shape == (10, 10)
 
 

@@ -215,8 +215,7 @@ def test_run_methods_records_failure_and_keeps_going():
     assert by_name["broken"].status == "failed" and "boom" in by_name["broken"].error
     assert by_name["sgd"].ok and len(by_name["sgd"].records) == 2
     assert by_name["absent"].status == "unavailable" and by_name["absent"].error == "torch missing"
-    mean, spread = by_name["sgd"].all()
-    assert mean.shape == (3,) and spread.shape == (3,)
+    assert [record.all.shape for record in by_name["sgd"].records] == [(3, len(stream.sessions))] * 2
 
 
 def test_stand_in_learner_is_deterministic_under_seed():

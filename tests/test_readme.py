@@ -38,3 +38,17 @@ def test_readme_online_alignment_example_runs(capsys):
     assert set(printed) == {"no alignment", "online"}
     # the session's gain and offset cost accuracy; aligning frame by frame wins it back
     assert float(printed["no alignment"]) < 0.95 and float(printed["online"]) >= 0.98
+
+
+def test_readme_calibration_recipe_lowers_the_log_loss(capsys):
+    """The calibration block continues the streaming example and prints log-loss before and after."""
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    recipe = next(block for block in blocks if 'method="temperature"' in block)
+    namespace = {}
+    exec(compile(blocks[0], str(README), "exec"), namespace)
+    capsys.readouterr()
+    exec(compile(recipe, str(README), "exec"), namespace)
+    before, after = map(float, capsys.readouterr().out.split())
+    assert after < before
+    text = README.read_text()
+    assert f"log-loss {before:.3f} -> {after:.3f} on this example" in text

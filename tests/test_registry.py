@@ -1,5 +1,9 @@
-"""Registry: Table III's test-time evaluations of one training run."""
+"""Registry: Table III's test-time evaluations of one training run; several heads of one run
+evaluated without changing it; the one source of order."""
 
+import io
+
+import joblib
 import numpy as np
 import pytest
 
@@ -87,3 +91,62 @@ def test_table3_group_selects_the_runs_with_test_time_modes():
     picked = registry.select_rows(methods, ["table3"])
     assert all(m.test_time for m, _ in picked) and len(picked) == 8 + 1 + 8 + 3
     assert len(registry.select_rows(methods, ["table2"])) == 24
+
+
+@pytest.fixture(scope="module")
+def clslam_run():
+    pytest.importorskip("torch")
+    (method,) = [m for m in registry.default_registry() if "CL-SLAM (Expert)" in m.rows]
+    context = registry.BuildContext(random_state=0, quick=True, n_features=16, projection_dim=8)
+    estimator = method.build(context)
+    rng = np.random.default_rng(0)
+    X, y = rng.normal(size=(120, 16)), np.repeat(np.arange(4), 30)
+    for task in (0, 1):  # after the second task the expert knows mostly that task: the heads differ
+        rows = (y >= 2 * task) & (y < 2 * task + 2)
+        estimator.partial_fit(X[rows], y[rows], classes=np.arange(4))
+    return method, estimator, X
+
+
+def test_clslam_declares_two_heads_of_one_run(clslam_run):
+    method, _, _ = clslam_run
+    assert method.rows == ("CL-SLAM (Expert)", "CL-SLAM (Generalizer)")
+    assert method.heads == {
+        "CL-SLAM (Expert)": {"predict_with": "expert"},
+        "CL-SLAM (Generalizer)": {"predict_with": "generalizer"},
+    }
+
+
+def test_evaluating_the_heads_changes_nothing(clslam_run):
+    method, estimator, X = clslam_run
+    final = estimator.steps[-1][1]
+    estimator.predict(X)  # a first predict puts the torch modules in eval mode; hash the state after it
+    before = joblib.hash(estimator)
+    predicted = {key: evaluate(estimator, X) for key, evaluate in method.evaluations(method.rows).items()}
+    assert joblib.hash(estimator) == before and final.predict_with == "generalizer"
+    # each head predicts as the estimator does with that head chosen (test-time "none": no aligner)
+    for row, params in method.heads.items():
+        chosen = joblib.load(_dumped(estimator))
+        chosen.steps[-1][1].set_params(**params)
+        np.testing.assert_array_equal(predicted[row, "none"], chosen[1:].predict(X))
+    assert not np.array_equal(predicted["CL-SLAM (Expert)", "none"], predicted["CL-SLAM (Generalizer)", "none"])
+
+
+def _dumped(estimator):
+    buffer = io.BytesIO()
+    joblib.dump(estimator, buffer)
+    buffer.seek(0)
+    return buffer
+
+
+def test_a_head_with_an_unknown_parameter_is_refused(clslam_run):
+    _, estimator, X = clslam_run
+    with pytest.raises(ValueError, match=r"CLSLAMClassifier has no parameters \['predict_by'\]"):
+        registry.predict_head(estimator, X, {"predict_by": "expert"})
+
+
+def test_row_ranks_follow_the_registry():
+    methods = registry.default_registry()
+    ranks = registry.row_ranks(methods)
+    assert list(ranks) == [m.row_id(row, mode) for m in methods for row in m.rows for mode in m.test_time_modes]
+    assert ranks["SLAM (Full, Proposed)"] + 1 == ranks["SLAM (Full, Proposed) [test-time session]"]
+    assert list(ranks.values()) == list(range(len(ranks)))

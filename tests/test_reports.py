@@ -1,4 +1,4 @@
-"""Tables, Markdown, plots and results.json from stand-in results."""
+"""Tables, Markdown, plots and results.json from stand-in results (through `BenchmarkResults`)."""
 
 import json
 
@@ -6,24 +6,25 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from benchmarks import tables
 from benchmarks.experiment import MethodResult
 from benchmarks.protocol import RunRecord
-from benchmarks.reports import (
+from benchmarks.reports import write_reports
+from benchmarks.results import from_method_results
+from benchmarks.tables import (
     PAPER_LABEL,
     comparison_table,
     format_table,
     load_paper_tables,
     markdown_report,
+    session_table,
     summary_table,
     table1,
-    session_table,
     table2,
     table2_final,
     table3,
     table3_final,
     task_headers,
-    with_paper_column,
-    write_reports,
 )
 
 N_TASKS, SESSIONS = 3, ["s1", "s2"]
@@ -49,8 +50,8 @@ def _result(row, da_mode="No DA", family="variant", levels=(0.8,), test_time="no
     return MethodResult(row, row_id, da_mode, family, records=records, seeds=list(range(len(levels))), test_time=test_time)
 
 
-@pytest.fixture
-def results():
+def _method_results():
+    # given out of order: every view puts the rows in registry order
     return [
         _result("SLAM (Full, Proposed)"),
         _result("SLAM (Full, Proposed)", "Vanilla DA"),
@@ -61,17 +62,26 @@ def results():
     ]
 
 
-@pytest.fixture
-def aligned_results(results):
-    """``results`` plus test-time evaluations of SLAM (with and without Vanilla DA) and LwF."""
+def _aligned_extra():
+    """Test-time evaluations of SLAM (with and without Vanilla DA) and LwF."""
     return [
-        *results,
         _result("SLAM (Full, Proposed)", test_time="session", levels=(0.9,)),
         _result("SLAM (Full, Proposed)", test_time="causal", levels=(0.85,)),
         _result("LwF", family="baseline", test_time="causal", levels=(0.5,)),
         _result("LwF", family="baseline", test_time="session", levels=(0.45,)),
         _result("SLAM (Full, Proposed)", "Vanilla DA", test_time="session", levels=(0.7,)),
     ]
+
+
+@pytest.fixture
+def results():
+    return from_method_results(_method_results(), N_TASKS, SESSIONS, [0, 1])
+
+
+@pytest.fixture
+def aligned_results():
+    """``results`` plus test-time evaluations."""
+    return from_method_results(_method_results() + _aligned_extra(), N_TASKS, SESSIONS, [0, 1])
 
 
 @pytest.fixture
@@ -83,6 +93,7 @@ def info():
         "samples": [10, 20, 30],
         "sessions": SESSIONS,
         "seeds": [0, 1],
+        "dataset": "lifelong-vpr",
     }
 
 
@@ -96,7 +107,7 @@ def test_task_headers_show_class_ranges():
 
 
 def test_table1_layout_order_and_values(results):
-    frame = table1(results, N_TASKS)
+    frame = table1(results)
     assert list(frame.columns) == ["table", "da_mode", "method", "metric", "T01", "T02", "T03"]
     # baselines first, then the reference, then variants in paper order; no DA-mode rows, no unavailable rows
     assert frame.method.tolist()[::2] == ["LwF", "ACIL (original, one-hot)", "Vanilla", "SLAM (Full, Proposed)"]
@@ -110,7 +121,7 @@ def test_table1_layout_order_and_values(results):
 
 
 def test_table1_spread_over_seeds(results):
-    spread = table1(results, N_TASKS, spread=True)
+    spread = table1(results, spread=True)
     row = spread[(spread.method == "Vanilla") & (spread.metric == "Seen")][["T01"]].to_numpy()[0, 0]
     assert row == pytest.approx(100 * np.std([0.5, 0.61], ddof=1))
     single = spread[(spread.method == "LwF")][["T01"]].to_numpy()
@@ -118,7 +129,7 @@ def test_table1_spread_over_seeds(results):
 
 
 def test_table2_has_variants_by_da_mode(results):
-    frame = table2(results, N_TASKS)
+    frame = table2(results)
     assert set(frame.method) == {"Vanilla", "SLAM (Full, Proposed)"}
     slam = frame[frame.method == "SLAM (Full, Proposed)"]
     assert slam.da_mode.tolist() == ["No DA", "No DA", "Vanilla DA", "Vanilla DA"]
@@ -126,7 +137,7 @@ def test_table2_has_variants_by_da_mode(results):
 
 
 def test_format_table_mean_and_spread(results, info):
-    mean, spread = table1(results, N_TASKS), table1(results, N_TASKS, spread=True)
+    mean, spread = table1(results), table1(results, spread=True)
     shown = format_table(mean, spread, info["headers"])
     assert list(shown.columns) == ["Method", "Metric", *info["headers"]]
     vanilla = shown.index[shown.Method == "Vanilla"][0]
@@ -144,7 +155,7 @@ def test_paper_tables_are_packaged():
 
 
 def test_comparison_puts_paper_beside_ours(results):
-    ours = table1(results, N_TASKS)
+    ours = table1(results)
     paper = load_paper_tables()
     both = comparison_table(ours, paper[paper.table == "table1"])
     assert f"All T10 ({PAPER_LABEL})" in both.columns
@@ -164,12 +175,13 @@ def test_summary_table_metrics_and_status(results):
     assert summary.loc["HAT"].status == "unavailable" and summary.loc["HAT"].note == "torch missing"
 
 
-def test_markdown_report_labels_paper_numbers(results, info):
+def test_markdown_report_has_both_tables(results, info):
     text = markdown_report(results, info, load_paper_tables())
     assert "## Table I" in text and "## Table II" in text
-    assert f"Reference: {PAPER_LABEL}" in text
     assert "T01 (00-01)" in text and "Samples (training rows)" in text
     assert "±" in text  # two seeds: mean ± spread
+    # three tasks are not the paper's ten: its NCLT columns stay out
+    assert PAPER_LABEL not in text and "NCLT numbers are not shown" in text
 
 
 def test_write_reports_files(tmp_path, results, info):
@@ -195,15 +207,15 @@ def test_results_json_is_strict_with_one_task(tmp_path, info):
     record = RunRecord(np.array([[0.5, 0.5]]), np.array([[0.5, 0.5]]), np.full((2, 1, 1), 0.5), SESSIONS, 0.1, 0.1, 0)
     result = MethodResult("Vanilla", "Vanilla", "No DA", "variant", records=[record], seeds=[0])
     one = {**info, "n_tasks": 1, "headers": ["T01 (00-05)"], "samples": [60], "seeds": [0]}
-    write_reports([result], one, {}, tmp_path)
+    write_reports(from_method_results([result], 1, SESSIONS, [0]), one, {}, tmp_path)
     payload = json.loads((tmp_path / "results.json").read_text())  # forgetting is NaN -> null
     assert payload["methods"][0]["metrics"]["average_forgetting"]["mean"] is None
 
 
 def test_paper_column_beside_our_rows(results, info):
-    mean = table1(results, N_TASKS)
+    mean = table1(results)
     paper = load_paper_tables()
-    shown = with_paper_column(format_table(mean, None, info["headers"]), mean, paper[paper.table == "table1"])
+    shown = tables._with_paper_column(format_table(mean, None, info["headers"]), mean, paper[paper.table == "table1"])
     column = f"T10 ({PAPER_LABEL})"
     lwf_all = shown.index[(shown.Metric == "All")][0]  # LwF comes first, its All line second
     assert shown.loc[lwf_all, column] == "7.80"
@@ -212,7 +224,7 @@ def test_paper_column_beside_our_rows(results, info):
 
 
 def test_table2_final_has_ours_and_paper_per_da_mode(results):
-    frame = table2_final(results, load_paper_tables(), N_TASKS)
+    frame = table2_final(results, load_paper_tables())
     assert list(frame.index) == ["Vanilla", "SLAM (Full, Proposed)"]
     assert frame.loc["SLAM (Full, Proposed)", f"Vanilla DA: {PAPER_LABEL} T10"] == pytest.approx(27.4)
     assert frame.loc["SLAM (Full, Proposed)", "No DA: ours T03"] == pytest.approx(50.0)
@@ -220,7 +232,7 @@ def test_table2_final_has_ours_and_paper_per_da_mode(results):
 
 
 def test_session_table_keeps_each_session(results):
-    frame = session_table(results, N_TASKS)
+    frame = session_table(results)
     slam = frame[(frame.method == "SLAM (Full, Proposed)") & (frame.da_mode == "No DA") & (frame.metric == "Seen")]
     assert slam.session.tolist() == SESSIONS
     # session s1: 0.8 - 0.1 t, session s2: 0.2 lower
@@ -229,11 +241,11 @@ def test_session_table_keeps_each_session(results):
 
 def test_tables_one_and_two_ignore_test_time_evaluations(results, aligned_results):
     for build in (table1, table2):
-        pd.testing.assert_frame_equal(build(aligned_results, N_TASKS), build(results, N_TASKS))
+        pd.testing.assert_frame_equal(build(aligned_results), build(results))
 
 
 def test_table3_rows_modes_and_values(aligned_results):
-    frame = table3(aligned_results, N_TASKS)
+    frame = table3(aligned_results)
     assert list(frame.columns) == ["table", "da_mode", "test_time", "method", "metric", "T03"]
     assert set(frame.metric) == {"All"}
     lines = frame[["method", "da_mode", "test_time"]].values.tolist()
@@ -251,19 +263,19 @@ def test_table3_rows_modes_and_values(aligned_results):
     ]
     # All after the last task = session-mean Seen there: level - 0.2 - 0.1 (the levels of the fixture)
     np.testing.assert_allclose(frame.T03.to_numpy(), [10, 15, 20, 50, 60, 55, 50, 40])
-    table1_lwf = table1(aligned_results, N_TASKS).query("method == 'LwF' and metric == 'All'")
+    table1_lwf = table1(aligned_results).query("method == 'LwF' and metric == 'All'")
     assert frame.T03.iloc[0] == pytest.approx(table1_lwf.T03.item())
 
 
 def test_table3_final_has_one_column_per_test_time_mode(aligned_results):
-    frame = table3_final(aligned_results, N_TASKS)
+    frame = table3_final(aligned_results)
     assert list(frame.columns) == ["none: All T03", "session: All T03", "causal: All T03"]
     assert list(frame.index) == ["LwF", "SLAM (Full, Proposed)", "SLAM (Full, Proposed) [Vanilla DA]"]
     # All after the last task = session-mean Seen there: level - 0.3
     assert frame.loc["SLAM (Full, Proposed)"].tolist() == pytest.approx([50.0, 60.0, 55.0])
     assert frame.loc["SLAM (Full, Proposed) [Vanilla DA]", "session: All T03"] == pytest.approx(40.0)
     assert np.isnan(frame.loc["SLAM (Full, Proposed) [Vanilla DA]", "causal: All T03"])
-    assert table3_final([r for r in aligned_results if r.test_time == "none"], N_TASKS).empty
+    assert table3_final(from_method_results(_method_results(), N_TASKS, SESSIONS, [0, 1])).empty
 
 
 def test_reports_carry_table3(tmp_path, aligned_results, info):
@@ -285,7 +297,7 @@ def test_reports_carry_table3(tmp_path, aligned_results, info):
 
 
 def test_format_table_names_each_group_once(results):
-    shown = format_table(table2(results, N_TASKS), index=("method", "da_mode", "metric"))
+    shown = format_table(table2(results), index=("method", "da_mode", "metric"))
     slam = shown.iloc[2:6]  # Vanilla's two lines come first
     # the DA mode is printed on the first line of its group only, as the method name
     assert slam["DA mode"].tolist() == ["No DA", "", "Vanilla DA", ""]

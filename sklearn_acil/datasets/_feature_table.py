@@ -5,7 +5,9 @@ A feature table has one row per frame and the columns ``session``, ``split``
 and the descriptor ``f0000 .. f{D-1}``. It is stored as Parquet, CSV or NPZ.
 """
 
+import csv
 import re
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -69,22 +71,47 @@ def _check_features(frame, columns, source):
     non_numeric = [c for c in columns if not pd.api.types.is_numeric_dtype(frame[c]) or frame[c].dtype == bool]
     if non_numeric:
         raise ValueError(f"{source}: non-numeric feature columns: {_preview(non_numeric)}.")
-    values = frame[columns].to_numpy(dtype=np.float32)
+    values = frame[columns].to_numpy(dtype=np.float64)
     finite = np.isfinite(values)
     if finite.all():
+        _check_float32_range(values, columns, source)
         return
     # Tables of two extractions with different backbones, stacked, leave the
     # shorter descriptors padded with missing values: say so rather than "NaN".
     width = finite.sum(axis=1)
     prefix = np.all(finite == (np.arange(values.shape[1])[None, :] < width[:, None]), axis=1)
     widths, counts = np.unique(width, return_counts=True)
-    if prefix.all() and len(widths) > 1:
+    if prefix.all() and len(widths) > 1 and np.isnan(values[~finite]).all():
         detail = ", ".join(f"{n} rows have {w}" for w, n in zip(widths, counts))
         raise ValueError(
             f"{source}: mixed feature dimensions: {detail} features. One table holds one descriptor size."
         )
-    bad = int((~finite).any(axis=1).sum())
-    raise ValueError(f"{source}: the features of {bad} rows contain NaN or infinite values.")
+    problems = [
+        _where(mask, what, columns)
+        for mask, what in ((np.isnan(values), "NaN (missing values)"), (np.isinf(values), "infinite values"))
+        if mask.any()
+    ]
+    raise ValueError(f"{source}: the features of {'; '.join(problems)}; features must be finite numbers.")
+
+
+def _where(mask, what, columns):
+    """``"N rows contain WHAT (first in row r, column c)"`` for a boolean mask over the features."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    first_column = columns[int(np.flatnonzero(mask[rows[0]])[0])]
+    return f"{rows.size} rows contain {what} (first in row {int(rows[0])}, column {first_column})"
+
+
+def _check_float32_range(values, columns, source):
+    """Finite values beyond float32's range would silently become infinite when stored as float32."""
+    limit = np.finfo(np.float32).max
+    too_large = np.abs(values) > limit
+    if too_large.any():
+        row, col = np.argwhere(too_large)[0]
+        raise ValueError(
+            f"{source}: {int(too_large.any(axis=1).sum())} rows have finite feature values too large for "
+            f"float32 (|x| > {limit:.3g}), e.g. {values[row, col]:.6g} in row {int(row)}, column {columns[col]}; "
+            "rescale the descriptors."
+        )
 
 
 def _check_meta(frame, source):
@@ -161,8 +188,8 @@ def _resolve_sessions(frame, train_session, test_sessions, source):
     return train_session, list(test_sessions)
 
 
-def bunch_from_frame(frame, *, train_session, test_sessions, n_tasks, descr, **extra):
-    """The Bunch of a checked frame (``place`` present, features float32)."""
+def bunch_from_frame(frame, *, train_session, test_sessions, n_tasks, descr, source=None, **extra):
+    """The Bunch of a checked frame (``place`` present, features float32); ``source`` prefixes errors."""
     columns = sorted((c for c in frame.columns if _FEATURE.match(str(c))), key=lambda c: int(c[1:]))
     data = frame[columns].to_numpy(dtype=np.float32)
     target = frame["place"].to_numpy(dtype=np.int64)
@@ -170,7 +197,8 @@ def bunch_from_frame(frame, *, train_session, test_sessions, n_tasks, descr, **e
     classes = np.unique(target[train])
     if not 1 <= n_tasks <= classes.size:
         raise ValueError(
-            f"n_tasks must be between 1 and the number of training classes ({classes.size}); got {n_tasks}."
+            ("" if source is None else f"{source}: ")
+            + f"n_tasks must be between 1 and the number of training classes ({classes.size}); got {n_tasks}."
         )
     return Bunch(
         frame=frame,
@@ -187,11 +215,92 @@ def bunch_from_frame(frame, *, train_session, test_sessions, n_tasks, descr, **e
     )
 
 
+_NPY_MAGIC = b"\x93NUMPY"
+
+
+def _duplicates(names):
+    seen, repeated = set(), []
+    for name in names:
+        if name in seen and name not in repeated:
+            repeated.append(name)
+        seen.add(name)
+    return repeated
+
+
+def _refuse_duplicates(names, source):
+    repeated = _duplicates(str(name) for name in names)
+    if repeated:
+        raise ValueError(
+            f"{source}: duplicate column names {_preview(repeated)}; every column of a feature table "
+            "has its own name (a repeated feature column would otherwise be dropped or shadow the other)."
+        )
+
+
+def _check_file(path):
+    """The path as a Path after checking that it is a non-empty regular file."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: file not found.")
+    if not path.is_file():
+        raise ValueError(f"{path}: not a file (a feature table is one .parquet, .csv or .npz file).")
+    if path.stat().st_size == 0:
+        raise ValueError(f"{path}: the file is empty (0 bytes).")
+    return path
+
+
+def _read_parquet(path):
+    source = str(path)
+    try:
+        import pyarrow.parquet as pq
+    except ImportError:  # pandas' own error names the missing engine
+        return pd.read_parquet(path)
+    try:
+        # The schema first: pyarrow refuses a table with repeated names only deep
+        # inside the pandas conversion, with a message that does not say which file.
+        _refuse_duplicates(pq.read_schema(path).names, source)
+        return pq.read_table(path).to_pandas()
+    except (OSError, ArithmeticError, TypeError, NotImplementedError) as exc:  # pyarrow's ArrowInvalid is a ValueError
+        raise ValueError(f"{source}: not a readable Parquet file ({type(exc).__name__}: {exc}).") from exc
+    except ValueError as exc:
+        if str(exc).startswith(source):
+            raise
+        raise ValueError(f"{source}: not a readable Parquet file ({exc}).") from exc
+
+
+def _read_csv(path):
+    source = str(path)
+    try:
+        with open(path, newline="", encoding="utf-8") as handle:
+            header = next(csv.reader(handle), [])
+        # pandas renames a repeated column ("f0001.1") and the feature check would then drop it.
+        _refuse_duplicates([name.strip() for name in header], source)
+        # Session names such as 20120331 stay strings, not integers.
+        return pd.read_csv(path, dtype={"session": str, "split": str})
+    except UnicodeDecodeError as exc:
+        raise ValueError(
+            f"{source}: not a UTF-8 text CSV file (byte {exc.object[exc.start]:#04x} at offset {exc.start} "
+            "cannot be decoded); is it a binary file with a .csv name?"
+        ) from exc
+    except (pd.errors.EmptyDataError, pd.errors.ParserError, csv.Error) as exc:
+        raise ValueError(f"{source}: not a readable CSV file ({exc}).") from exc
+
+
 def _read_npz(path):
     source = str(path)
+    with open(path, "rb") as handle:
+        head = handle.read(len(_NPY_MAGIC))
+    if head == _NPY_MAGIC:
+        raise ValueError(
+            f"{source}: a single .npy array, not an NPZ archive; an NPZ feature table holds one array per "
+            "column (write it with save_feature_table or numpy.savez)."
+        )
+    if not zipfile.is_zipfile(path):
+        raise ValueError(f"{source}: not an NPZ archive (a zip of .npy arrays, as numpy.savez writes).")
     try:
         with np.load(path, allow_pickle=False) as archive:
             arrays = {key: archive[key] for key in archive.files}
+    except (zipfile.BadZipFile, EOFError, OSError) as exc:
+        raise ValueError(f"{source}: a damaged NPZ archive ({type(exc).__name__}: {exc}).") from exc
     except ValueError as exc:
         raise ValueError(
             f"{source}: cannot read an array ({exc}); an NPZ feature table holds numbers and strings only, "
@@ -225,14 +334,16 @@ def _read_npz(path):
 
 
 def read_table(path):
-    """Read a feature table file into a DataFrame, without checking it."""
+    """Read a feature table file into a DataFrame, checking only that it is a readable table.
+
+    Raises ``FileNotFoundError`` for a missing file and ``ValueError``, naming the
+    file, for an empty, unreadable or corrupt one or repeated column names.
+    """
     fmt = _format(path)
-    if fmt == "parquet":
-        return pd.read_parquet(path)
-    if fmt == "csv":
-        # Session names such as 20120331 stay strings, not integers.
-        return pd.read_csv(path, dtype={"session": str, "split": str})
-    return _read_npz(path)
+    path = _check_file(path)
+    frame = {"parquet": _read_parquet, "csv": _read_csv, "npz": _read_npz}[fmt](path)
+    _refuse_duplicates(frame.columns, str(path))
+    return frame
 
 
 def check_frame(frame, source, *, train_session=None, test_sessions=None, quantizer=None):
@@ -311,11 +422,18 @@ def load_feature_table(
 
     Raises
     ------
+    FileNotFoundError
+        If ``path`` does not exist.
     ValueError
-        For an unsupported format or a malformed table: missing columns, feature
-        columns that skip or repeat an index, mixed feature dimensions,
-        non-numeric or missing values, unknown split values, no training session,
-        several training sessions without ``train_session``, an unknown session.
+        Every message starts with the path. For an unsupported format; a file that
+        is empty, not a file of its format (random bytes, a ``.npy`` array named
+        ``.npz``, a binary file named ``.csv``) or damaged; repeated column names
+        (an error rather than a silent drop of the copy); a malformed table:
+        missing columns, feature columns that skip an index, mixed feature
+        dimensions, non-numeric values, NaN or infinite values, finite values too
+        large for float32 (told apart from infinite ones), unknown split values, no
+        training session, several training sessions without ``train_session``, an
+        unknown session, more tasks than training classes.
 
     See Also
     --------
@@ -353,11 +471,12 @@ def load_feature_table(
         test_sessions=test_sessions,
         n_tasks=n_tasks,
         descr=descr,
+        source=source,
         quantizer=fitted,
     )
 
 
-def save_feature_table(table, path):
+def save_feature_table(table, path, *, features=None):
     """Write a feature table (a frame, or a Bunch with ``frame``) as Parquet, CSV or NPZ.
 
     The format follows the suffix of ``path``. NPZ stores the metadata columns as
@@ -367,9 +486,14 @@ def save_feature_table(table, path):
     ----------
     table : pandas.DataFrame or Bunch
         A feature-table frame, or a Bunch from :func:`make_lifelong_vpr` or
-        :func:`load_feature_table`.
+        :func:`load_feature_table`. With ``features``, the metadata columns only.
     path : str or path-like
         Destination, ending in ``.parquet``, ``.pq``, ``.csv`` or ``.npz``.
+    features : array-like of shape (n_rows, n_features), default=None
+        The descriptors, one row per row of ``table``, written as the columns
+        ``f0000, f0001, ...`` after the metadata (what a feature extractor has:
+        metadata in a frame, descriptors in an array). None: ``table`` already
+        holds the feature columns.
 
     Examples
     --------
@@ -380,6 +504,15 @@ def save_feature_table(table, path):
     """
     frame = table.frame if isinstance(table, Bunch) else table
     fmt = _format(path)
+    if features is not None:
+        features = np.asarray(features, dtype=np.float32)
+        if features.ndim != 2 or features.shape[0] != len(frame):
+            raise ValueError(
+                f"{path}: features must be a 2-D array with one row per table row ({len(frame)}); "
+                f"got shape {features.shape}."
+            )
+        descriptor = pd.DataFrame(features, columns=feature_names(features.shape[1]))
+        frame = pd.concat([frame.reset_index(drop=True), descriptor], axis=1)
     if fmt == "parquet":
         frame.to_parquet(path, index=False)
     elif fmt == "csv":

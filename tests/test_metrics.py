@@ -13,26 +13,33 @@ from benchmarks.metrics import (
     task_accuracies,
 )
 
-# After task t (row), accuracy on task j's classes (column). The best accuracy on
-# task 0 is reached after task 1, not when it was learned, so forgetting (which
-# uses the maximum) and backward transfer (which uses the diagonal) differ.
+# After task t (row), accuracy on task j's classes (column). Each entry that a
+# plausible slip would read instead of the right one differs from it:
+# - task 0: the best earlier accuracy, 0.8 after task 1, is neither the accuracy when
+#   it was learned (0.5, the diagonal that backward transfer uses) nor the last
+#   earlier one (0.6, after task 2);
+# - task 1: the final accuracy 0.95 beats every earlier one, so a maximum that
+#   wrongly includes the last row gives 0 instead of a negative forgetting;
+# - task 2: 0.75 was reached before task 2 was learned (row 1) and must not count.
 A = np.array(
     [
-        [0.5, 0.0, 0.0],
-        [0.8, 0.6, 0.0],
-        [0.4, 0.9, 0.7],
+        [0.5, 0.0, 0.0, 0.0],
+        [0.8, 0.6, 0.75, 0.0],
+        [0.6, 0.9, 0.7, 0.0],
+        [0.4, 0.95, 0.2, 0.9],
     ]
 )
 
 
 def test_average_forgetting_uses_best_earlier_accuracy():
-    # task 0: max(0.5, 0.8) - 0.4 = 0.4; task 1: max(0.6) - 0.9 = -0.3; mean 0.05
-    assert average_forgetting(A) == pytest.approx(0.05)
+    # task 0: max(0.5, 0.8, 0.6) - 0.4 = 0.4; task 1: max(0.6, 0.9) - 0.95 = -0.05;
+    # task 2: max(0.7) - 0.2 = 0.5; mean 0.85 / 3
+    assert average_forgetting(A) == pytest.approx(0.85 / 3)
 
 
 def test_backward_transfer_uses_diagonal():
-    # (0.4 - 0.5 + 0.9 - 0.6) / 2 = 0.1
-    assert backward_transfer(A) == pytest.approx(0.1)
+    # (0.4 - 0.5 + 0.95 - 0.6 + 0.2 - 0.7) / 3 = -0.25 / 3
+    assert backward_transfer(A) == pytest.approx(-0.25 / 3)
 
 
 def test_forgetting_and_transfer_undefined_for_one_task():

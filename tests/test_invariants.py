@@ -110,23 +110,24 @@ def test_two_declared_classes_with_one_learned_always_predict_it(unlearned):
 @pytest.mark.parametrize("name", ["acil", "vanilla", "uacil", "hacil", "slam"])
 def test_class_with_only_zero_weight_rows_is_not_learned(name):
     X, y = _blobs(7, n_classes=4)
-    weights = np.where(y == 2, 0.0, 1.0)
+    # Class 2 sorts between learned classes, class 3 after all of them.
+    weights = np.where(y >= 2, 0.0, 1.0)
 
     def new():
         return ACILClassifier() if name == "acil" else make_variant(name, random_state=0)
 
     est = new().partial_fit(X, y, classes=[0, 1, 2, 3, 4], sample_weight=weights)
-    assert np.array_equal(est.learned_mask_, [True, True, False, True, False])
+    assert np.array_equal(est.learned_mask_, [True, True, False, False, False])
     probe = np.vstack([X, _far_rows(8, X.shape[1])])
-    assert 2 not in est.predict(probe)
-    assert not est.predict_proba(probe)[:, 2].any()
-    assert not est.decision_function(probe)[:, 2].any()
+    assert set(np.unique(est.predict(probe))) <= {0, 1}
+    assert not est.predict_proba(probe)[:, 2:].any()
+    assert not est.decision_function(probe)[:, 2:].any()
     # Zero weight is absence: the estimator equals one that never saw those rows.
-    absent = new().partial_fit(X[y != 2], y[y != 2], classes=[0, 1, 2, 3, 4])
+    absent = new().partial_fit(X[y < 2], y[y < 2], classes=[0, 1, 2, 3, 4])
     assert np.allclose(est.decision_function(probe), absent.decision_function(probe), rtol=1e-9, atol=1e-12)
     # A later call with positive weight learns it.
     est.partial_fit(X[y == 2], y[y == 2])
-    assert np.array_equal(est.learned_mask_, [True, True, True, True, False])
+    assert np.array_equal(est.learned_mask_, [True, True, True, False, False])
 
 
 def test_new_label_with_zero_weight_extends_the_label_set_but_is_not_learned():

@@ -91,3 +91,11 @@ def test_merge_in_the_woodbury_form_equals_one_stream():
     assert all(state.inverse is not None for state in left._states)
     np.testing.assert_allclose(left.decision_function(X), whole.decision_function(X), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(left._states[0].cross, whole._states[0].cross, rtol=1e-12, atol=1e-15)
+
+
+def test_adda_needs_labels_on_every_call():
+    X1, X2, y = _two_calls(np.float64)
+    adda = AnalyticDomainAdapter().fit(X1, y)
+    with pytest.raises(ValueError, match="requires y"):
+        adda.partial_fit(X2)
+    assert adda.n_calls_ == 1

@@ -212,3 +212,69 @@ def test_woodbury_state_is_exactly_symmetric_after_many_updates(name):
     assert kept and all(m.shape == (d, d) for m in kept)
     for matrix in kept:
         assert np.array_equal(matrix, matrix.T)
+
+
+# --- the frozen partition ignores rows of zero weight --------------------------------------
+
+
+def test_zero_weight_rows_never_attract_a_partition_center():
+    from sklearn_acil._mixture import fit_partition
+
+    rng = np.random.default_rng(13)
+    tight = np.vstack([np.eye(4)[0] + 0.01 * rng.normal(size=(20, 4)), np.eye(4)[1] + 0.01 * rng.normal(size=(20, 4))])
+    outliers = np.eye(4)[2] + 0.01 * rng.normal(size=(20, 4))
+    X = l2_rows(np.vstack([tight, outliers]))
+    weights = np.r_[np.ones(40), np.zeros(20)]
+    centers = fit_partition(X, 2, weights, random_state=0)
+    means = np.array([X[:20].mean(axis=0), X[20:40].mean(axis=0)])
+    order = np.argsort(centers[:, 0])[::-1]
+    assert np.allclose(centers[order], means, atol=1e-9)
+    # Asked for more components than positive-weight distinct rows: one per such row.
+    two_rows = fit_partition(X[[0, 20, 40, 41]], 8, np.array([1.0, 1.0, 0.0, 0.0]), random_state=0)
+    assert two_rows.shape == (2, 4)
+    one_row = fit_partition(X[[0, 40, 41]], 8, np.array([2.0, 0.0, 0.0]), random_state=0)
+    assert np.array_equal(one_row, X[[0]])
+
+
+# --- the cost model behind solver="auto" ------------------------------------------------------
+
+
+def test_update_costs_are_the_documented_flop_counts():
+    from sklearn_acil import _rls
+
+    d, b = 10, 3
+    stored_r = _rls.initial_state(d, 2, reg=0.1, form="cholesky")
+    stored_k = _rls.initial_state(d, 2, reg=0.1, form="woodbury")
+    # Cholesky: B d^2 now + d^3 / 3 at the next solve; Woodbury: 2 B d^2 + 2 B^2 d + B^3 / 3;
+    # d^3 more for whichever form has to convert the stored matrix first.
+    assert _rls.update_costs(stored_r, b) == pytest.approx({"cholesky": 300 + 1000 / 3, "woodbury": 789 + 1000}, rel=1e-15)
+    assert _rls.update_costs(stored_k, b) == pytest.approx({"cholesky": 300 + 1000 / 3 + 1000, "woodbury": 789}, rel=1e-15)
+    assert _rls.choose_form(stored_k, b, "auto") == "woodbury"
+    assert _rls.choose_form(stored_r, b, "auto") == "cholesky"
+    assert _rls.choose_form(stored_r, b, "woodbury") == "woodbury"
+
+
+# --- row normalization and the teacher's own validation ---------------------------------------
+
+
+def test_zero_rows_stay_zero_and_others_get_unit_norm():
+    from sklearn_acil._targets import l2_rows as package_l2_rows
+
+    X = np.array([[0.0, 0.0], [3.0, 4.0], [1.0, 0.0]])
+    np.testing.assert_array_equal(package_l2_rows(X), [[0.0, 0.0], [0.6, 0.8], [1.0, 0.0]])
+
+
+def test_teacher_fits_in_float64_and_rejects_bad_weights_and_labels():
+    rng = np.random.default_rng(14)
+    X, y = rng.normal(size=(30, 4)), rng.integers(0, 3, size=30)
+    on32 = TaskSpecialistTeacher().fit(X.astype(np.float32), y)
+    on64 = TaskSpecialistTeacher().fit(X.astype(np.float32).astype(np.float64), y)
+    assert on32.coef_.dtype == np.float64
+    np.testing.assert_array_equal(on32.coef_, on64.coef_)
+    with pytest.raises(ValueError, match="Negative values"):
+        TaskSpecialistTeacher().fit(X, y, sample_weight=-np.ones(30))
+    with pytest.raises(ValueError, match="Unknown label type"):
+        TaskSpecialistTeacher().fit(X, y + 0.5)
+    weighted = TaskSpecialistTeacher().fit(X, y, sample_weight=np.r_[np.full(15, 2.0), np.ones(15)])
+    repeated = TaskSpecialistTeacher().fit(np.vstack([X[:15], X]), np.r_[y[:15], y])
+    np.testing.assert_allclose(weighted.coef_, repeated.coef_, rtol=1e-10, atol=1e-13)

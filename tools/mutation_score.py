@@ -1,0 +1,176 @@
+"""Kill rate of the last ``mutmut run``, per module, with equivalent mutants set apart.
+
+Run from the project root after ``mutmut run`` (see README, "Mutation testing")::
+
+    python tools/mutation_score.py            # table + every survivor
+    python tools/mutation_score.py --quiet    # table only
+
+An *equivalent* mutant changes the code but not what it computes, so no test can kill
+it. Each rule below recognizes one such family from the mutant's diff and says why it
+is equivalent; a survivor that no rule explains is listed and counts against the kill
+rate. Kill rate = (killed + timeout) / (mutants - equivalent). The rules are narrow on
+purpose (module, function and the exact change): a new survivor is a missing test until
+someone shows otherwise. Reads mutmut 3's result files through its own functions.
+"""
+
+import argparse
+import re
+import sys
+from collections import Counter, defaultdict
+
+from mutmut.__main__ import SourceFileMutationData, status_by_exit_code, walk_mutatable_files
+from mutmut.configuration import config
+from mutmut.mutation.diff_apply import get_diff_for_mutant
+
+
+def _strip_keyword(line, keyword):
+    """The line without ``keyword=...`` (up to the next comma or closing parenthesis)."""
+    return re.sub(rf",?\s*{keyword}=[^,)]*", "", line).replace(", )", ")").replace(",)", ")")
+
+
+def _same_without(keyword):
+    def rule(removed, added):
+        return _strip_keyword(removed, keyword) == _strip_keyword(added, keyword)
+
+    return rule
+
+
+def _replaced(old, *new):
+    """The mutant replaces the text ``old`` by one of ``new`` and changes nothing else."""
+
+    def rule(removed, added):
+        return old in removed and any(added == removed.replace(old, n, 1) for n in new)
+
+    return rule
+
+
+# (module, function pattern, rule on the changed line, reason)
+EQUIVALENT = [
+    ("*", ".*", _same_without("check_finite"),
+     "check_finite only adds a NaN/inf scan; every input was validated finite before"),
+    ("*", ".*", _same_without("lower"),
+     "cho_factor returns its triangle flag and cho_solve uses it: either triangle solves the same system"),
+    ("sklearn_acil._alignment", "_geometric_projection", _same_without("assume_a"),
+     "a general LU solve of the SPD prototype Gram gives the Cholesky solve's answer to rounding"),
+    ("*", ".*", lambda r, a: re.sub(r"(precision|matrix|gram|capacitance)\.shape\[[01]\]", "S", r)
+     == re.sub(r"(precision|matrix|gram|capacitance)\.shape\[[01]\]", "S", a),
+     "shape[0] and shape[1] of a square d x d matrix are equal"),
+    ("benchmarks.metrics", "_final_task_view", _replaced("a.shape[0]", "a.shape[1]"),
+     "the matrix was checked square on the line before"),
+    ("*", ".*", _replaced('float("nan")', 'float("NAN")'),
+     "float() parses 'nan' case-insensitively"),
+    ("*", ".*", _same_without("copy"),
+     "astype copy flag: same values, and no caller writes into the result in place"),
+    ("*", ".*", _replaced("astype(np.float64", "astype(None"),
+     "astype(None) converts to float64"),
+    ("benchmarks.metrics", "task_accuracies", lambda r, a: _strip_keyword(r, "kind")
+     == _strip_keyword(a.replace('"STABLE"', '"stable"'), "kind"),
+     "task label sets are disjoint, so the sort has no ties and every sort kind gives one order"),
+    ("*", ".*", lambda r, a: "np.clip(np.searchsorted(" in r and a == r.replace("), 0,", "), None,", 1),
+     "searchsorted never returns a negative index, so the lower clip bound 0 never acts"),
+    ("benchmarks.metrics", "task_accuracies", _replaced("minlength=n_tasks + 1", "minlength=n_tasks + 2"),
+     "the extra bin is cut off by the [:n_tasks] slice on the same line"),
+    ("benchmarks.metrics", "task_accuracies", lambda r, a: "np.errstate(" in r,
+     "hits / maximum(counts, 1) never divides by zero, so the error state never matters"),
+    ("benchmarks.metrics", "task_accuracies", _replaced(".astype(float)", ".astype(None)"),
+     "astype(None) converts to float64"),
+    ("benchmarks.metrics", "average_incremental_accuracy|_final_task_view|mean_and_spread",
+     lambda r, a: _strip_keyword(r, "dtype") == _strip_keyword(a, "dtype"),
+     "numeric input: mean, max, std and differences promote to float64 whatever the array dtype"),
+    ("sklearn_acil._targets", "mix_targets", _same_without("axis"),
+     "sklearn's normalize defaults to axis=1"),
+    ("sklearn_acil._alignment", "_class_prototypes", _same_without("dtype"),
+     "X is always the float64 copy, and np.zeros defaults to float64"),
+    ("sklearn_acil._alignment", "_partial_fit_transform", _replaced("_learn_first_call(X64, y)", "_learn_first_call(X64, None)"),
+     "the first call stores moments only; no first-call learner reads y"),
+    ("sklearn_acil._alignment", "_learn_first_call", _replaced("_learn_first_call(X, y)", "_learn_first_call(X, None)"),
+     "the first call stores moments only; no first-call learner reads y"),
+    ("baselines._buffer", "add", lambda r, a: _strip_keyword(r, "dtype") == _strip_keyword(a, "dtype")
+     and "asarray(" in r,
+     "rows, labels, logits and scores are copied into arrays preallocated with the storage dtype"),
+    ("baselines._buffer", "add", lambda r, a: "np.full(len(y), -1" in r
+     and _strip_keyword(r, "dtype") == _strip_keyword(a, "dtype"),
+     "np.full with an integer fill value is int64 already"),
+    ("baselines._buffer", "add", _replaced("np.full(len(y), np.nan)", "np.full(len(y), None)"),
+     "assigning None into the float64 score array stores NaN"),
+    ("baselines._buffer", "add", _replaced("slot = -1", "slot = -2"),
+     "any negative slot means 'not kept' and is never written to the returned slots"),
+    ("baselines._buffer", "sample", _replaced("replace=False", "replace=None"),
+     "None is falsy: draws without replacement either way"),
+]
+
+
+def _matches(pattern, text):
+    return pattern == "*" or re.fullmatch(pattern, text) is not None
+
+
+def _changed_lines(diff):
+    removed = [line[1:].strip() for line in diff.splitlines() if line.startswith("-") and not line.startswith("---")]
+    added = [line[1:].strip() for line in diff.splitlines() if line.startswith("+") and not line.startswith("+++")]
+    return " ".join(removed), " ".join(added)
+
+
+def equivalence_reason(mutant_name, diff):
+    module, _, rest = mutant_name.partition(".x")
+    function = re.sub(r"__mutmut_\d+$", "", rest).lstrip("_").split("ǁ")[-1]
+    removed, added = _changed_lines(diff)
+    for rule_module, function_pattern, rule, reason in EQUIVALENT:
+        if _matches(rule_module, module) and _matches(function_pattern, function) and rule(removed, added):
+            return reason
+    return None
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quiet", action="store_true", help="print the table only")
+    args = parser.parse_args(argv)
+
+    config()
+    counts = defaultdict(Counter)
+    equivalents, survivors = [], []
+    for path in walk_mutatable_files():
+        data = SourceFileMutationData(path=path)
+        data.load()
+        module = str(path).removesuffix(".py").replace("/", ".")
+        for name, exit_code in sorted(data.exit_code_by_key.items()):
+            status = status_by_exit_code[exit_code]
+            if status in ("survived", "no tests"):
+                diff = get_diff_for_mutant(name, path=path)
+                reason = equivalence_reason(name, diff)
+                if reason:
+                    status = "equivalent"
+                    equivalents.append((name, reason, diff))
+                else:
+                    survivors.append((name, diff))
+            counts[module][status] += 1
+
+    header = f"{'module':28s} {'mutants':>7s} {'killed':>6s} {'timeout':>7s} {'equiv.':>6s} {'surv.':>5s} {'other':>5s} {'kill rate':>9s}"
+    print(header)
+    total = Counter()
+    for module in sorted(counts):
+        total.update(counts[module])
+        print(_row(module, counts[module]))
+    print(_row("all", total))
+    if not args.quiet:
+        print(f"\nEquivalent mutants ({len(equivalents)}):")
+        for name, reason, _ in equivalents:
+            print(f"  {name}: {reason}")
+        print(f"\nSurvivors ({len(survivors)}):")
+        for name, diff in survivors:
+            print(f"  {name}")
+            print("\n".join("      " + line for line in diff.splitlines() if line[:1] in "+-" and line[:3] not in ("+++", "---")))
+    return 0
+
+
+def _row(module, c):
+    n = sum(c.values())
+    detected = c["killed"] + c["timeout"]
+    other = n - detected - c["equivalent"] - c["survived"] - c["no tests"]
+    denominator = n - c["equivalent"]
+    rate = f"{100 * detected / denominator:.1f}%" if denominator else "-"
+    return (f"{module:28s} {n:7d} {c['killed']:6d} {c['timeout']:7d} {c['equivalent']:6d} "
+            f"{c['survived'] + c['no tests']:5d} {other:5d} {rate:>9s}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

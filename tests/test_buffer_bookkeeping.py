@@ -130,3 +130,10 @@ def test_hardest_row_keeps_the_eviction_floor():
     buffer._victim()
     weights = np.array([1.0, 0.0]) + 5e-4 + 1e-12
     np.testing.assert_allclose(buffer.rng.p, weights / weights.sum(), rtol=1e-14)
+
+
+def test_update_scores_of_no_rows_is_a_no_op():
+    buffer = ReplayBuffer(3, random_state=0)
+    buffer.add(np.zeros((2, 1)), [0, 1], scores=[1.0, 2.0])
+    buffer.update_scores([], [])
+    np.testing.assert_array_equal(buffer.scores, [1.0, 2.0])

@@ -57,6 +57,8 @@ EQUIVALENT = [
      "shape[0] and shape[1] of a square d x d matrix are equal"),
     ("benchmarks.metrics", "_final_task_view", _replaced("a.shape[0]", "a.shape[1]"),
      "the matrix was checked square on the line before"),
+    ("*", ".*", _replaced("reset=False", "reset=None"),
+     "validate_data branches on `if reset:`, and None is falsy like False"),
     ("*", ".*", _replaced('float("nan")', 'float("NAN")'),
      "float() parses 'nan' case-insensitively"),
     ("*", ".*", _same_without("copy"),
@@ -95,6 +97,12 @@ EQUIVALENT = [
      "assigning None into the float64 score array stores NaN"),
     ("baselines._buffer", "add", _replaced("slot = -1", "slot = -2"),
      "any negative slot means 'not kept' and is never written to the returned slots"),
+    ("baselines._buffer", "remap_classes", lambda r, a: "np.asarray(position" in r
+     and _strip_keyword(r, "dtype") == _strip_keyword(a, "dtype"),
+     "positions of old classes are integer (searchsorted) and never empty: asarray keeps them int64"),
+    ("baselines._buffer", "update_scores", lambda r, a: r.endswith("np.asarray(scores, dtype=float)")
+     and a.startswith(r[: r.index("= np.asarray(scores")]) and _strip_keyword(r, "dtype") == _strip_keyword(a, "dtype"),
+     "scores are written into the float64 score array, which casts them"),
     ("baselines._buffer", "sample", _replaced("replace=False", "replace=None"),
      "None is falsy: draws without replacement either way"),
 ]
@@ -112,7 +120,9 @@ def _changed_lines(diff):
 
 def equivalence_reason(mutant_name, diff):
     module, _, rest = mutant_name.partition(".x")
-    function = re.sub(r"__mutmut_\d+$", "", rest).lstrip("_").split("ǁ")[-1]
+    rest = re.sub(r"__mutmut_\d+$", "", rest)
+    # mutmut names a function x_<name> and a method xǁ<class>ǁ<name>.
+    function = rest.split("ǁ")[-1] if "ǁ" in rest else rest[1:]
     removed, added = _changed_lines(diff)
     for rule_module, function_pattern, rule, reason in EQUIVALENT:
         if _matches(rule_module, module) and _matches(function_pattern, function) and rule(removed, added):

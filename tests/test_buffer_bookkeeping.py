@@ -108,8 +108,10 @@ def test_loss_eviction_score_by_hand():
     np.testing.assert_allclose(_loss_eviction_score(np.array([1.0, 3.0, 2.0])), [1.0, 0.0, 0.5])
     # An unknown loss counts as the lowest known one.
     np.testing.assert_allclose(_loss_eviction_score(np.array([np.nan, 4.0, 2.0])), [1.0, 0.0, 1.0])
-    np.testing.assert_array_equal(_loss_eviction_score(np.full(3, np.nan)), np.ones(3))
-    np.testing.assert_array_equal(_loss_eviction_score(np.full(3, 2.0)), np.ones(3))
+    for flat in (np.full(3, np.nan), np.full(3, 2.0)):
+        score = _loss_eviction_score(flat)
+        assert score.shape == (3,)
+        np.testing.assert_array_equal(score, np.ones(3))
 
 
 class _RecordingGenerator:

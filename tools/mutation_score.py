@@ -62,7 +62,7 @@ EQUIVALENT = [
     ("*", ".*", _replaced('float("nan")', 'float("NAN")'),
      "float() parses 'nan' case-insensitively"),
     ("*", ".*", _same_without("copy"),
-     "astype copy flag: same values, and no caller writes into the result in place"),
+     "astype copy flag: same values (whether a float64 result may share memory with the input is not part of the contract)"),
     ("*", ".*", _replaced("astype(np.float64", "astype(None"),
      "astype(None) converts to float64"),
     ("benchmarks.metrics", "task_accuracies", lambda r, a: _strip_keyword(r, "kind")

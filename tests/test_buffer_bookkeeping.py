@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from baselines import ReplayBuffer
 from baselines._buffer import _loss_eviction_score
@@ -99,7 +100,7 @@ def test_smallest_valid_parameters_are_accepted():
 def test_logits_must_be_given_always_or_never():
     buffer = ReplayBuffer(3, random_state=0)
     buffer.add(np.zeros((1, 2)), [0])
-    with pytest.raises(ValueError, match="Either always or never store logits"):
+    with pytest.raises(ValueError, match=r"^Either always or never store logits in one buffer\.$"):
         buffer.add(np.zeros((1, 2)), [0], logits=np.zeros((1, 2)))
 
 
@@ -139,3 +140,19 @@ def test_update_scores_of_no_rows_is_a_no_op():
     buffer.add(np.zeros((2, 1)), [0, 1], scores=[1.0, 2.0])
     buffer.update_scores([], [])
     np.testing.assert_array_equal(buffer.scores, [1.0, 2.0])
+
+
+def test_documented_defaults():
+    buffer = ReplayBuffer()
+    assert (buffer.capacity, buffer.policy, buffer.alpha) == (5000, "reservoir", 1.0)
+    buffer.add(np.zeros((2, 1)), [0, 1])
+    np.testing.assert_array_equal(buffer.tasks, [0, 0])
+
+
+def test_reservoir_eviction_ignores_labels_and_losses():
+    # Imbalanced labels and unequal losses would tilt every other policy's victim
+    # (hybrid here: about 0.57, 0.29, 0.14); the reservoir's stays uniform.
+    buffer = ReplayBuffer(3, "reservoir", random_state=0)
+    buffer.add(np.zeros((3, 1)), [0, 0, 1], scores=[0.0, 5.0, 5.0])
+    counts = np.bincount([buffer._victim() for _ in range(3000)], minlength=3)
+    assert stats.chisquare(counts).pvalue > 1e-4

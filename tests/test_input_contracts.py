@@ -99,3 +99,16 @@ def test_adda_needs_labels_on_every_call():
     with pytest.raises(ValueError, match="requires y"):
         adda.partial_fit(X2)
     assert adda.n_calls_ == 1
+
+
+def test_statistics_added_in_the_woodbury_form_keep_the_inverse():
+    # The path dask_partial_fit takes: a call's reduced sums added to a stored K.
+    from sklearn_acil import _rls
+
+    rng = np.random.default_rng(5)
+    X, Y = rng.normal(size=(20, 5)), rng.random(size=(20, 3))
+    state = _rls.initial_state(5, 3, reg=0.1, form="woodbury")
+    added = _rls.add_statistics(state, X.T @ X, X.T @ Y, 0.96, form="woodbury")
+    assert added.precision is None
+    np.testing.assert_allclose(added.inverse, np.linalg.inv(0.1 * np.eye(5) + 0.96 * X.T @ X), rtol=1e-10)
+    np.testing.assert_allclose(added.cross, X.T @ Y, rtol=1e-12)

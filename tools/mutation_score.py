@@ -52,6 +52,8 @@ EQUIVALENT = [
      "cho_factor returns its triangle flag and cho_solve uses it: either triangle solves the same system"),
     ("sklearn_acil._alignment", "_geometric_projection", _same_without("assume_a"),
      "a general LU solve of the SPD prototype Gram gives the Cholesky solve's answer to rounding"),
+    ("sklearn_acil._rls", "woodbury_update", _same_without("assume_a"),
+     "a general LU solve of the SPD capacitance I + eta X K X^T gives the Cholesky solve's answer to rounding"),
     ("*", ".*", lambda r, a: re.sub(r"(precision|matrix|gram|capacitance)\.shape\[[01]\]", "S", r)
      == re.sub(r"(precision|matrix|gram|capacitance)\.shape\[[01]\]", "S", a),
      "shape[0] and shape[1] of a square d x d matrix are equal"),
@@ -81,12 +83,17 @@ EQUIVALENT = [
      "numeric input: mean, max, std and differences promote to float64 whatever the array dtype"),
     ("sklearn_acil._targets", "mix_targets", _same_without("axis"),
      "sklearn's normalize defaults to axis=1"),
+    ("sklearn_acil._targets", "cosine_logits", _same_without("norm"),
+     "sklearn's normalize defaults to norm='l2'"),
     ("sklearn_acil._alignment", "_class_prototypes", _same_without("dtype"),
      "X is always the float64 copy, and np.zeros defaults to float64"),
     ("sklearn_acil._alignment", "_partial_fit_transform", _replaced("_learn_first_call(X64, y)", "_learn_first_call(X64, None)"),
      "the first call stores moments only; no first-call learner reads y"),
     ("sklearn_acil._alignment", "_learn_first_call", _replaced("_learn_first_call(X, y)", "_learn_first_call(X, None)"),
      "the first call stores moments only; no first-call learner reads y"),
+    ("sklearn_acil._rls", "add_statistics", lambda r, a: r.startswith("def add_statistics(")
+     and _strip_keyword(r, "form") == _strip_keyword(a, "form"),
+     "the body only tests form == 'woodbury': any other default value means the Cholesky form"),
     ("baselines._buffer", "add", lambda r, a: _strip_keyword(r, "dtype") == _strip_keyword(a, "dtype")
      and "asarray(" in r,
      "rows, labels, logits and scores are copied into arrays preallocated with the storage dtype"),

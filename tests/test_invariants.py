@@ -278,3 +278,21 @@ def test_teacher_fits_in_float64_and_rejects_bad_weights_and_labels():
     weighted = TaskSpecialistTeacher().fit(X, y, sample_weight=np.r_[np.full(15, 2.0), np.ones(15)])
     repeated = TaskSpecialistTeacher().fit(np.vstack([X[:15], X]), np.r_[y[:15], y])
     np.testing.assert_allclose(weighted.coef_, repeated.coef_, rtol=1e-10, atol=1e-13)
+
+
+def test_responsibilities_of_one_feature_rows():
+    from sklearn_acil._mixture import responsibilities
+
+    gamma = responsibilities(np.array([[1.0], [-1.0]]), np.array([[1.0], [-1.0]]), temperature=1.0)
+    near, far = 1 / (1 + np.exp(-4.0)), np.exp(-4.0) / (1 + np.exp(-4.0))
+    np.testing.assert_allclose(gamma, [[near, far], [far, near]], rtol=1e-12)
+
+
+def test_auto_chooses_the_form_for_the_call_row_count():
+    from sklearn_acil import _rls
+
+    d = 64
+    stored_k = _rls.initial_state(d, 2, reg=0.1, form="woodbury")
+    rng = np.random.default_rng(15)
+    one_row = _rls.update_state(stored_k, rng.normal(size=(1, d)), rng.random(size=(1, 2)), 1.0, "auto")
+    assert one_row.inverse is not None and one_row.precision is None

@@ -88,9 +88,9 @@ def test_merge_in_the_woodbury_form_equals_one_stream():
     whole = ACILClassifier(solver="woodbury").fit(X, y)
     left = ACILClassifier(solver="woodbury").fit(X[:50], y[:50])
     left.merge(ACILClassifier(solver="woodbury").fit(X[50:], y[50:]))
-    assert all(state.inverse is not None for state in left._states)
+    assert all(state.inverse is not None for state in left._snapshot.components)
     np.testing.assert_allclose(left.decision_function(X), whole.decision_function(X), rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(left._states[0].cross, whole._states[0].cross, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(left._snapshot.components[0].cross, whole._snapshot.components[0].cross, rtol=1e-12, atol=1e-15)
 
 
 def test_adda_needs_labels_on_every_call():

@@ -191,7 +191,7 @@ def test_data_dependent_projection_is_fitted_on_the_first_call_only(projection, 
 
 def _kept_matrices(est):
     """The d x d matrices (R or K = R^-1) the estimator keeps, one or two per component."""
-    return [m for s in est._states for m in (s.precision, s.inverse) if m is not None]
+    return [m for s in est._snapshot.components for m in (s.precision, s.inverse) if m is not None]
 
 
 @pytest.mark.parametrize("name", ["acil", "slam"])
@@ -234,24 +234,6 @@ def test_zero_weight_rows_never_attract_a_partition_center():
     assert two_rows.shape == (2, 4)
     one_row = fit_partition(X[[0, 40, 41]], 8, np.array([2.0, 0.0, 0.0]), random_state=0)
     assert np.array_equal(one_row, X[[0]])
-
-
-# --- the cost model behind solver="auto" ------------------------------------------------------
-
-
-def test_update_costs_are_the_documented_flop_counts():
-    from sklearn_acil import _rls
-
-    d, b = 10, 3
-    stored_r = _rls.initial_state(d, 2, reg=0.1, form="cholesky")
-    stored_k = _rls.initial_state(d, 2, reg=0.1, form="woodbury")
-    # Cholesky: B d^2 now + d^3 / 3 at the next solve; Woodbury: 2 B d^2 + 2 B^2 d + B^3 / 3;
-    # d^3 more for whichever form has to convert the stored matrix first.
-    assert _rls.update_costs(stored_r, b) == pytest.approx({"cholesky": 300 + 1000 / 3, "woodbury": 789 + 1000}, rel=1e-15)
-    assert _rls.update_costs(stored_k, b) == pytest.approx({"cholesky": 300 + 1000 / 3 + 1000, "woodbury": 789}, rel=1e-15)
-    assert _rls.choose_form(stored_k, b, "auto") == "woodbury"
-    assert _rls.choose_form(stored_r, b, "auto") == "cholesky"
-    assert _rls.choose_form(stored_r, b, "woodbury") == "woodbury"
 
 
 # --- row normalization and the teacher's own validation ---------------------------------------

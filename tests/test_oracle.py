@@ -57,7 +57,7 @@ def _student_rows(est, X):
 
 def _mixture_statistics(est):
     """``(R_k, Q_k)`` the estimator keeps for each component (it stores R with ``solver="cholesky"``)."""
-    return [(state.precision, state.cross) for state in est._states]
+    return [(state.precision, state.cross) for state in est._snapshot.components]
 
 
 # Every single-component form of the paper, with non-default scalars so that a

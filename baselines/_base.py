@@ -6,8 +6,12 @@ and predicts raw column indices. :class:`BaseContinualClassifier` fixes the thre
 what every class-incremental method needs:
 
 - sklearn validation (``validate_data``: ``n_features_in_``, ``feature_names_in_``, finite
-  input, sklearn's error messages) and ``_parameter_constraints``; a failed call leaves the
-  estimator as it was;
+  input, sklearn's error messages), labels of one type (``Mix of label input types``) and
+  ``_parameter_constraints``;
+- all or nothing: a call that fails, for any exception or a ``KeyboardInterrupt`` (which
+  propagates: skorch's own ``partial_fit`` swallows it), leaves the estimator exactly as it
+  was (:func:`rollback_on_error`); a non-finite loss or weight raises ``FloatingPointError``
+  naming the likely cause (the input scale) and rolls the call back;
 - a label encoder: ``classes_`` holds the real labels, sorted; the module's output ``j`` is
   ``classes_[j]``; ``predict`` returns real labels;
 - a head over the declared classes (``classes`` of the first ``partial_fit`` call, the
@@ -31,8 +35,10 @@ keyword arguments, store them unchanged, forward the rest (``**kwargs``) to
 Override only what is the method's own:
 
 ``begin_task(self, X, y)`` / ``end_task(self, X, y)``
-    Called before / after the epochs of every ``partial_fit`` call with the call's rows as
-    torch tensors (float32 ``X``, encoded int64 ``y``). Inside them, and during training,
+    Called before / after the epochs of every ``partial_fit`` call (from skorch's
+    ``on_train_begin`` / ``on_train_end``) with the call's rows as torch tensors (float32
+    ``X``, encoded int64 ``y``). They may change any state: if the call fails later, the
+    rollback undoes it. Inside them, and during training,
     ``self.task_mask_`` (classes of this call), ``self.old_mask_`` (classes learned before
     this call) and ``self.seen_mask_`` (their union) are boolean numpy arrays over
     ``classes_``; ``self.n_tasks_`` counts the calls finished before this one. Typical
@@ -72,6 +78,7 @@ Helpers for subclasses: :func:`masked_logits`, :func:`masked_cross_entropy`,
 
 import copy
 import numbers
+from contextlib import contextmanager
 
 import numpy as np
 import torch
@@ -82,7 +89,7 @@ from sklearn.utils._param_validation import (
     StrOptions,
     validate_parameter_constraints,
 )
-from sklearn.utils.multiclass import check_classification_targets
+from sklearn.utils.multiclass import check_classification_targets, unique_labels
 from sklearn.utils.validation import validate_data
 from sklearn.exceptions import NotFittedError
 from torch import nn
@@ -96,12 +103,55 @@ __all__ = [
     "grow_linear",
     "masked_cross_entropy",
     "masked_logits",
+    "rollback_on_error",
 ]
 
 # Instance attributes that skorch's own machinery keeps across fits; everything else that
 # ends with "_" is learned state and is dropped by ``fit``.
 _SKORCH_KEEP = ("history_", "initialized_", "virtual_params_", "init_context_")
 _SKORCH_REGISTRIES = ("_modules", "_criteria", "_optimizers")
+# Callbacks are the user's objects (skorch uses the given instances): a failed call keeps
+# them, not copies of them.
+_ROLLBACK_SHALLOW = ("callbacks_",)
+
+
+def _is_state(name):
+    """Learned attributes (``name_``) and private bookkeeping (``_name``), not parameters."""
+    return name.endswith("_") or name.startswith("_")
+
+
+@contextmanager
+def rollback_on_error(estimator):
+    """Restore the learned state of ``estimator`` if the block raises, KeyboardInterrupt too.
+
+    The idea of the analytic core's ``rollback_on_error`` (a copy of the state, put back
+    on failure), for estimators whose state changes in place: optimizers step the
+    network's tensors, replay buffers overwrite their slots. So the copy is deep, taken in
+    one ``copy.deepcopy`` call, which keeps shared references shared (the copied optimizer
+    steps the copied parameters). Every attribute that is not a constructor parameter is
+    saved: fitted ``name_`` attributes (modules, optimizer, history, buffers, snapshots,
+    masks, labels, counters) and private ``_name`` bookkeeping (skorch's registries). On
+    failure the attributes the block added are removed and the saved ones put back; the
+    exception propagates.
+    """
+    state = {k: v for k, v in vars(estimator).items() if _is_state(k)}
+    shallow = {k: copy.copy(state.pop(k)) for k in _ROLLBACK_SHALLOW if k in state}
+    saved = {**copy.deepcopy(state), **shallow}
+    try:
+        yield
+    except BaseException:
+        attributes = vars(estimator)
+        for name in [k for k in attributes if _is_state(k)]:
+            del attributes[name]
+        attributes.update(saved)
+        raise
+
+
+def _scale_hint(X_max):
+    return (
+        f"The likely cause is the input scale (max |x| of the call: {X_max:.3g}); "
+        "standardize the features (e.g. sklearn's StandardScaler) or lower `lr`."
+    )
 
 
 class MLP(nn.Module):
@@ -507,83 +557,135 @@ class BaseContinualClassifier(NeuralNetClassifier):
         self.initialized_ = False
 
     def _declared_classes(self, y, classes, first_call):
-        """The label set after this call; raises before anything is changed."""
-        parts = [np.unique(y)]
+        """The label set after this call; raises before anything is changed.
+
+        Labels of the call, declared ``classes`` and known labels must be of one type:
+        :func:`sklearn.utils.multiclass.unique_labels` rejects a mix of strings and
+        numbers (``Mix of label input types (string and number)``), as the analytic
+        estimators do.
+        """
+        parts = [np.asarray(y)]
         if classes is not None:
-            declared = np.unique(np.asarray(classes))
-            if not first_call:
-                missing = np.setdiff1d(self.classes_, declared)
-                if missing.size:
-                    raise ValueError(
-                        f"`classes={classes!r}` drops labels learned before: "
-                        f"{missing.tolist()!r}. The label set can only grow."
-                    )
-            parts.append(declared)
+            parts.append(np.asarray(classes))
         if first_call and self.classes is not None:
-            parts.append(np.unique(np.asarray(self.classes)))
+            parts.append(np.asarray(self.classes))
         if not first_call:
             parts.append(self.classes_)
-        try:
-            return np.unique(np.concatenate(parts))
-        except TypeError as exc:
-            raise ValueError(
-                "Labels must all be of one comparable type (all numbers or all strings)."
-            ) from exc
+        labels = unique_labels(*parts)
+        if classes is not None and not first_call:
+            missing = np.setdiff1d(self.classes_, np.asarray(classes))
+            if missing.size:
+                raise ValueError(
+                    f"`classes={classes!r}` drops labels learned before: "
+                    f"{missing.tolist()!r}. The label set can only grow."
+                )
+        return labels
 
     def _partial_fit(self, X, y, classes, reset):
         self._check_params()
         first_call = reset or not self.__sklearn_is_fitted__()
-        validated = ("n_features_in_", "feature_names_in_")
-        before = {k: vars(self)[k] for k in validated if k in vars(self)}
-        try:
+        with rollback_on_error(self):
             X, y = validate_data(
                 self, X, y, reset=first_call, dtype=(np.float64, np.float32)
             )
             check_classification_targets(y)
             new_classes = self._declared_classes(y, classes, first_call)
-        except Exception:
-            for k in validated:
-                vars(self).pop(k, None)
-            vars(self).update(before)
-            raise
-        if first_call:
-            after = {k: vars(self)[k] for k in validated if k in vars(self)}
-            self._drop_state()
-            vars(self).update(after)
-            self.seed_ = int(check_random_state(self.random_state).randint(2**31 - 1))
-            self.n_tasks_ = 0
-            self.n_samples_seen_ = 0
-        seed = int(np.random.SeedSequence([self.seed_, self.n_tasks_]).generate_state(1)[0])
-        Xt = torch.as_tensor(np.asarray(X, dtype=np.float32), device=self.device)
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
+            Xt = self._as_float32_tensor(X)
             if first_call:
-                self.classes_ = new_classes
-                self.seen_mask_ = np.zeros(len(new_classes), dtype=bool)
-                self.initialize()
-            elif len(new_classes) > len(self.classes_):
-                position = np.searchsorted(new_classes, self.classes_)
-                self.classes_ = new_classes
-                grown = np.zeros(len(new_classes), dtype=bool)
-                grown[position] = self.seen_mask_
-                self.seen_mask_ = grown
-                self.remap_classes(position, len(new_classes))
-            y_enc = np.searchsorted(self.classes_, y)
-            yt = torch.as_tensor(y_enc, dtype=torch.int64, device=self.device)
-            self.task_mask_ = np.bincount(y_enc, minlength=len(self.classes_)) > 0
-            self.old_mask_ = self.seen_mask_.copy()
-            self.seen_mask_ = self.old_mask_ | self.task_mask_
-            self._initialize_optimizer()
-            self._shuffle_generator = torch.Generator().manual_seed(seed)
-            try:
-                self.begin_task(Xt, yt)
+                validated = {
+                    k: vars(self)[k]
+                    for k in ("n_features_in_", "feature_names_in_")
+                    if k in vars(self)
+                }
+                self._drop_state()
+                vars(self).update(validated)
+                self.seed_ = int(check_random_state(self.random_state).randint(2**31 - 1))
+                self.n_tasks_ = 0
+                self.n_samples_seen_ = 0
+            seed = int(np.random.SeedSequence([self.seed_, self.n_tasks_]).generate_state(1)[0])
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed)
+                if first_call:
+                    self.classes_ = new_classes
+                    self.seen_mask_ = np.zeros(len(new_classes), dtype=bool)
+                    self.initialize()
+                elif len(new_classes) > len(self.classes_):
+                    position = np.searchsorted(new_classes, self.classes_)
+                    self.classes_ = new_classes
+                    grown = np.zeros(len(new_classes), dtype=bool)
+                    grown[position] = self.seen_mask_
+                    self.seen_mask_ = grown
+                    self.remap_classes(position, len(new_classes))
+                y_enc = np.searchsorted(self.classes_, y)
+                yt = torch.as_tensor(y_enc, dtype=torch.int64, device=self.device)
+                self.task_mask_ = np.bincount(y_enc, minlength=len(self.classes_)) > 0
+                self.old_mask_ = self.seen_mask_.copy()
+                self.seen_mask_ = self.old_mask_ | self.task_mask_
+                self._initialize_optimizer()
+                self._shuffle_generator = torch.Generator().manual_seed(seed)
+                # begin_task / end_task run in the on_train_begin / on_train_end hooks.
                 NeuralNet.partial_fit(self, Xt, yt)
-                self.end_task(Xt, yt)
-            finally:
-                del self._shuffle_generator
-        self.n_tasks_ += 1
-        self.n_samples_seen_ += len(y_enc)
+            self.n_tasks_ += 1
+            self.n_samples_seen_ += len(y_enc)
         return self
+
+    def _as_float32_tensor(self, X):
+        X32 = np.asarray(X, dtype=np.float32)
+        if not np.isfinite(X32).all():
+            raise ValueError(
+                "Input X has values beyond float32's range (|x| > 3.4e38), the precision "
+                f"{type(self).__name__} computes in; rescale the features."
+            )
+        return torch.as_tensor(X32, device=self.device)
+
+    # ------------------------------------------------------------------ skorch's hooks
+
+    def on_train_begin(self, net, X=None, y=None, **kwargs):
+        super().on_train_begin(net, X=X, y=y, **kwargs)
+        self._input_max = float(X.abs().max()) if len(X) else 0.0
+        self.begin_task(X, y)
+
+    def run_single_epoch(self, iterator, training, prefix, step_fn, **fit_params):
+        try:
+            super().run_single_epoch(iterator, training, prefix, step_fn, **fit_params)
+        except KeyboardInterrupt as interrupt:
+            # skorch's partial_fit swallows KeyboardInterrupt, because its callbacks
+            # (EarlyStopping) raise one in on_epoch_end to stop between epochs. One raised
+            # inside an epoch is the user's Ctrl-C: on_train_end raises it again.
+            self._interrupt = interrupt
+            raise
+
+    def on_batch_end(self, net, batch=None, training=False, **kwargs):
+        super().on_batch_end(net, batch=batch, training=training, **kwargs)
+        if not training:
+            return
+        loss = kwargs.get("loss")
+        if loss is not None and not bool(torch.isfinite(loss)):
+            raise FloatingPointError(
+                f"{type(self).__name__}: the training loss became {float(loss.detach())} in task "
+                f"{self.n_tasks_}, epoch {len(self.history)}: the network diverged. "
+                f"{_scale_hint(self._input_max)} The call was rolled back."
+            )
+        self.check_finite_weights("after an optimizer step")
+
+    def on_train_end(self, net, X=None, y=None, **kwargs):
+        super().on_train_end(net, X=X, y=y, **kwargs)
+        interrupt = vars(self).pop("_interrupt", None)
+        if interrupt is not None:
+            raise interrupt
+        self.end_task(X, y)
+        self.check_finite_weights("at the end of the task")
+        del self._shuffle_generator, self._input_max
+
+    def check_finite_weights(self, when):
+        """Raise ``FloatingPointError`` if a weight of ``module_`` is NaN or infinite."""
+        for name, param in self.module_.named_parameters():
+            if not bool(torch.isfinite(param).all()):
+                raise FloatingPointError(
+                    f"{type(self).__name__}: weight {name!r} became non-finite {when} in "
+                    f"task {self.n_tasks_}. {_scale_hint(self._input_max)} The call was "
+                    "rolled back."
+                )
 
     def partial_fit(self, X, y, classes=None):
         """Learn one task: the call's rows for ``max_epochs`` epochs.
@@ -630,12 +732,20 @@ class BaseContinualClassifier(NeuralNetClassifier):
     def _validated_logits(self, X):
         self.check_is_fitted()
         X = validate_data(self, X, reset=False, dtype=(np.float64, np.float32))
-        Xt = torch.as_tensor(np.asarray(X, dtype=np.float32), device=self.device)
+        Xt = self._as_float32_tensor(X)
         # The DataLoader draws a base seed from the global generator even without
         # shuffling; inference must not move the caller's torch random stream.
         with torch.no_grad(), torch.random.fork_rng(devices=[]):
             logits = self.predict_logits(Xt)
-        return masked_logits(logits, self.seen_mask_t.to(logits.device))
+        logits = masked_logits(logits, self.seen_mask_t.to(logits.device))
+        # Masked columns are -inf by design; NaN or +inf anywhere is an overflow.
+        if bool(torch.isnan(logits).any() | torch.isposinf(logits).any()):
+            raise FloatingPointError(
+                f"{type(self).__name__}: non-finite logits at inference (max |x|: "
+                f"{float(Xt.abs().max()):.3g}); the input scale is far from the training "
+                "data's: rescale the features."
+            )
+        return logits
 
     def predict_proba(self, X):
         """Softmax over the learned classes; classes not learned yet get 0.

@@ -24,7 +24,8 @@ what every class-incremental method needs:
 - determinism on the CPU: a seed drawn from ``random_state`` at the first call, one torch
   seed per call derived from it (inside ``torch.random.fork_rng``, so the caller's global
   torch generator is left alone), and a ``torch.Generator`` for the shuffling;
-- float32 inside, whatever the input dtype.
+- float32 inside, whatever the input dtype; with ``scale_inputs`` every input is divided by
+  the root mean square of the first call's rows (``input_scale_``) before anything sees it.
 
 How a method plugs in
 ---------------------
@@ -77,6 +78,7 @@ Helpers for subclasses: :func:`masked_logits`, :func:`masked_cross_entropy`,
 """
 
 import copy
+import math
 import numbers
 from contextlib import contextmanager
 
@@ -145,6 +147,12 @@ def rollback_on_error(estimator):
             del attributes[name]
         attributes.update(saved)
         raise
+
+
+def root_mean_square(X):
+    """``sqrt(mean(X**2))`` in float64, 1 for an all-zero ``X`` (a scale to divide by)."""
+    rms = float(np.sqrt(np.mean(np.square(X, dtype=np.float64)))) if np.size(X) else 0.0
+    return rms if rms > 0 else 1.0
 
 
 def _scale_hint(X_max):
@@ -233,6 +241,12 @@ class BaseContinualClassifier(NeuralNetClassifier):
         Hidden width of the default :class:`MLP` (None: linear).
     dropout : float, default=0.0
         Dropout of the default :class:`MLP`.
+    scale_inputs : bool, default=False
+        Divide every input (training, replay, inference) by ``input_scale_``, the root mean
+        square of the first call's rows: the network then sees features of unit scale
+        whatever the units of ``X`` (multiplying all inputs by ``c > 0`` changes nothing)
+        and plain SGD cannot be driven to divergence by large inputs. One scalar, so the
+        geometry of the rows (directions and relative norms) is kept.
     ce_scope : {"seen", "task"}, default="seen"
         Which logits the cross-entropy on the new task's rows covers: ``"seen"``, every
         class learned so far including the current task's (Mammoth's class-IL setting,
@@ -280,6 +294,9 @@ class BaseContinualClassifier(NeuralNetClassifier):
         Number of ``partial_fit`` calls learned.
     n_samples_seen_ : int
         Number of rows learned.
+    input_scale_ : float
+        What inputs are divided by: the root mean square of the first call's rows with
+        ``scale_inputs``, else 1.
     seed_ : int
         Seed drawn from ``random_state`` at the first call; call ``t`` runs under a torch
         seed derived from ``(seed_, t)``.
@@ -316,6 +333,7 @@ class BaseContinualClassifier(NeuralNetClassifier):
         "module": [None, type],
         "hidden_units": [None, Interval(numbers.Integral, 1, None, closed="left")],
         "dropout": [Interval(numbers.Real, 0, 1, closed="left")],
+        "scale_inputs": ["boolean"],
         "ce_scope": [StrOptions({"seen", "task"})],
         "criterion": "no_validation",
         "optimizer": "no_validation",
@@ -344,6 +362,7 @@ class BaseContinualClassifier(NeuralNetClassifier):
         *,
         hidden_units=256,
         dropout=0.0,
+        scale_inputs=False,
         ce_scope="seen",
         criterion=torch.nn.CrossEntropyLoss,
         optimizer=torch.optim.Adam,
@@ -370,6 +389,7 @@ class BaseContinualClassifier(NeuralNetClassifier):
         )
         self.hidden_units = hidden_units
         self.dropout = dropout
+        self.scale_inputs = scale_inputs
         self.ce_scope = ce_scope
         self.random_state = random_state
         # skorch sets these three public attributes in __init__; sklearn wants nothing but
@@ -590,7 +610,8 @@ class BaseContinualClassifier(NeuralNetClassifier):
             )
             check_classification_targets(y)
             new_classes = self._declared_classes(y, classes, first_call)
-            Xt = self._as_float32_tensor(X)
+            # Kept for the error message of a call that diverges.
+            self._input_max = float(np.abs(X).max()) if X.size else 0.0
             if first_call:
                 validated = {
                     k: vars(self)[k]
@@ -602,6 +623,8 @@ class BaseContinualClassifier(NeuralNetClassifier):
                 self.seed_ = int(check_random_state(self.random_state).randint(2**31 - 1))
                 self.n_tasks_ = 0
                 self.n_samples_seen_ = 0
+                self.input_scale_ = root_mean_square(X) if self.scale_inputs else 1.0
+            Xt = self._input_tensor(X)
             seed = int(np.random.SeedSequence([self.seed_, self.n_tasks_]).generate_state(1)[0])
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(seed)
@@ -629,7 +652,10 @@ class BaseContinualClassifier(NeuralNetClassifier):
             self.n_samples_seen_ += len(y_enc)
         return self
 
-    def _as_float32_tensor(self, X):
+    def _input_tensor(self, X):
+        """The validated rows as the float32 tensor every hook and the module see."""
+        if self.input_scale_ != 1.0:
+            X = np.divide(X, self.input_scale_, dtype=np.float64)
         X32 = np.asarray(X, dtype=np.float32)
         if not np.isfinite(X32).all():
             raise ValueError(
@@ -642,7 +668,6 @@ class BaseContinualClassifier(NeuralNetClassifier):
 
     def on_train_begin(self, net, X=None, y=None, **kwargs):
         super().on_train_begin(net, X=X, y=y, **kwargs)
-        self._input_max = float(X.abs().max()) if len(X) else 0.0
         self.begin_task(X, y)
 
     def run_single_epoch(self, iterator, training, prefix, step_fn, **fit_params):
@@ -732,7 +757,7 @@ class BaseContinualClassifier(NeuralNetClassifier):
     def _validated_logits(self, X):
         self.check_is_fitted()
         X = validate_data(self, X, reset=False, dtype=(np.float64, np.float32))
-        Xt = self._as_float32_tensor(X)
+        Xt = self._input_tensor(X)
         # The DataLoader draws a base seed from the global generator even without
         # shuffling; inference must not move the caller's torch random stream.
         with torch.no_grad(), torch.random.fork_rng(devices=[]):
@@ -742,7 +767,7 @@ class BaseContinualClassifier(NeuralNetClassifier):
         if bool(torch.isnan(logits).any() | torch.isposinf(logits).any()):
             raise FloatingPointError(
                 f"{type(self).__name__}: non-finite logits at inference (max |x|: "
-                f"{float(Xt.abs().max()):.3g}); the input scale is far from the training "
+                f"{float(np.abs(X).max()):.3g}); the input scale is far from the training "
                 "data's: rescale the features."
             )
         return logits

@@ -303,11 +303,20 @@ class DualLoRAClassifier(BaseContinualClassifier):
     calibration : float, default=1.0
         Weight of the log task probability added to the logits (0: no calibration).
     dropout : float, default=0.0
+    scale_inputs : bool, default=True
+        Divide every input by ``input_scale_``, the root mean square of the first
+        call's rows, before the layer, the SVD bases and the memory see it. The SGD
+        step on ``W0`` and the adapters grows with the input's scale: on raw inputs the
+        defaults diverge to NaN once the features are about a thousand times larger
+        than unit variance (measured on 32-d Gaussian blobs). Scaled, the estimator
+        gives the same predictions whatever the units of ``X`` (the memory weights
+        were already scale-free). False trains on the raw inputs.
     ce_scope : {"task", "seen"}, default="task"
     optimizer : torch optimizer class, default=torch.optim.SGD
     lr : float, default=0.01
-        SGD's learning rate. Plain SGD on unnormalized 1024-d descriptors (row
-        norms around 40) diverges at 0.1; 0.01 leaves a wide margin.
+        SGD's learning rate. Plain SGD on 1024-d rows of norm about 32 to 40 (the
+        benchmark's descriptors, raw or normalized) diverges at 0.1; 0.01 leaves a
+        wide margin.
     max_epochs : int, default=5
     batch_size : int, default=64
     **kwargs
@@ -370,6 +379,7 @@ class DualLoRAClassifier(BaseContinualClassifier):
         memory_temperature=50.0,
         calibration=1.0,
         dropout=0.0,
+        scale_inputs=True,
         ce_scope="task",
         optimizer=torch.optim.SGD,
         lr=0.01,
@@ -380,6 +390,7 @@ class DualLoRAClassifier(BaseContinualClassifier):
         super().__init__(
             hidden_units=hidden_units,
             dropout=dropout,
+            scale_inputs=scale_inputs,
             ce_scope=ce_scope,
             optimizer=optimizer,
             lr=lr,

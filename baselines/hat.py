@@ -222,6 +222,14 @@ class HATClassifier(BaseContinualClassifier):
         Bound on ``s e`` inside ``cosh`` in the compensation (``thres_cosh``).
     dropout : float, default=0.2
         Dropout after each gated layer.
+    scale_inputs : bool, default=True
+        Divide every input by ``input_scale_``, the root mean square of the first
+        call's rows. The first layer's gradient grows with the input's scale, and the
+        change of its pre-activations per SGD step with its square: on raw inputs the
+        defaults diverge to NaN once the features are about a thousand times larger
+        than unit variance (measured on 32-d Gaussian blobs). Scaled, the estimator
+        gives the same predictions whatever the units of ``X``. False feeds the raw
+        inputs, as joansj/hat does with its normalized images.
     ce_scope : {"task", "seen"}, default="task"
         Logits of the cross-entropy: ``"task"`` keeps HAT's per-task heads (the rows of
         earlier tasks' classes get no gradient, which the max-confidence inference
@@ -293,6 +301,7 @@ class HATClassifier(BaseContinualClassifier):
         embedding_clamp=6.0,
         cosh_clamp=50.0,
         dropout=0.2,
+        scale_inputs=True,
         ce_scope="task",
         optimizer=torch.optim.SGD,
         lr=0.05,
@@ -303,6 +312,7 @@ class HATClassifier(BaseContinualClassifier):
         super().__init__(
             hidden_units=hidden_units,
             dropout=dropout,
+            scale_inputs=scale_inputs,
             ce_scope=ce_scope,
             optimizer=optimizer,
             lr=lr,

@@ -203,3 +203,13 @@ def test_make_buffer_streams_are_seeded_and_independent():
     first, again, other = clf.make_buffer(10), clf.make_buffer(10), clf.make_buffer(10, stream=1)
     draws = [b.rng.integers(10**9, size=4).tolist() for b in (first, again, other)]
     assert draws[0] == draws[1] != draws[2]
+
+
+def test_scale_inputs_divides_by_the_first_calls_rms_and_ignores_units():
+    X, y = blobs()
+    a = small(scale_inputs=True).partial_fit(X[y < 3], y[y < 3]).partial_fit(X[y >= 3], y[y >= 3])
+    assert a.input_scale_ == pytest.approx(np.sqrt(np.mean(X[y < 3] ** 2)))
+    b = small(scale_inputs=True).partial_fit(X[y < 3] * 1e7, y[y < 3])
+    b.partial_fit(X[y >= 3] * 1e7, y[y >= 3])
+    np.testing.assert_allclose(a.predict_proba(X), b.predict_proba(X * 1e7), atol=1e-5)
+    assert small().fit(X, y).input_scale_ == 1.0

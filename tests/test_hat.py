@@ -116,7 +116,8 @@ def test_prediction_follows_the_most_confident_task():
         clf.partial_fit(X[rows], y[rows], classes=np.arange(8))
     net = clf.module_
     clf.module_.eval()
-    Xt = torch.as_tensor(X, dtype=torch.float32)
+    # The network sees the inputs divided by input_scale_ (scale_inputs=True by default).
+    Xt = torch.as_tensor(X / clf.input_scale_, dtype=torch.float32)
     best_conf = np.full(len(X), -np.inf)
     best_class = np.zeros(len(X), dtype=int)
     with torch.no_grad():
@@ -158,3 +159,23 @@ def test_pickle_mid_stream_continues_identically():
     a.partial_fit(X[y >= 4], y[y >= 4])
     b.partial_fit(X[y >= 4], y[y >= 4])
     np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))
+
+
+def test_input_scaling_lets_the_defaults_learn_at_any_input_scale():
+    X, y = stream()
+    first, second = y < 4, y >= 4
+
+    def two_tasks(clf, scale):
+        clf.partial_fit(X[first] * scale, y[first], classes=np.arange(8))
+        return clf.partial_fit(X[second] * scale, y[second])
+
+    unit = two_tasks(small(), 1.0)
+    large = two_tasks(small(), 1e5)
+    # Inputs are divided by the first call's RMS: the same network up to rounding.
+    np.testing.assert_allclose(large.predict_proba(X * 1e5), unit.predict_proba(X), atol=1e-4)
+    assert unit.score(X, y) > 0.5
+    # The cause: plain SGD on raw rows a thousand times larger than unit variance.
+    raw = small(scale_inputs=False)
+    with pytest.raises(FloatingPointError, match="input scale"):
+        two_tasks(raw, 1e3)
+    assert not hasattr(raw, "classes_")

@@ -8,7 +8,7 @@ import numbers
 
 import torch
 import torch.nn.functional as F
-from sklearn.utils._param_validation import Interval
+from sklearn.utils._param_validation import Interval, StrOptions
 from torch import nn
 
 from ._base import BaseContinualClassifier
@@ -16,10 +16,35 @@ from ._base import BaseContinualClassifier
 __all__ = [
     "PROLClassifier",
     "PROLNet",
+    "class_prototypes",
     "cross_correlation_loss",
     "key_orthogonality_loss",
     "key_similarity_loss",
 ]
+
+
+def class_prototypes(X, y, classes):
+    """Mean direction of each class's L2-normalized rows, the keys' starting point.
+
+    ``normalize(mean_i x_i / ||x_i||)`` over the rows of class ``c`` maximizes
+    ``sum_i cos(K_c, x_i)``: it is where ``L_sim``'s pull term alone would bring the
+    key ``K_c`` after a long stream.
+
+    Parameters
+    ----------
+    X : torch.Tensor of shape (B, D)
+    y : torch.Tensor of shape (B,)
+        Encoded labels.
+    classes : torch.Tensor of int
+        Classes whose prototypes are wanted (each must have rows in ``y``).
+
+    Returns
+    -------
+    torch.Tensor of shape (len(classes), D), unit rows
+    """
+    X_n = F.normalize(X, dim=1)
+    means = torch.stack([X_n[y == c].mean(dim=0) for c in classes.tolist()])
+    return F.normalize(means, dim=1)
 
 
 def key_similarity_loss(x, keys, y, old_keys=None):
@@ -194,6 +219,18 @@ class PROLClassifier(BaseContinualClassifier):
     public PROL code, which freezes the first task's prompt generators. The optimizer
     is re-created at each task, so a parameter without gradient does not move.
 
+    The keys of a task's new classes start at their class prototypes
+    (:func:`class_prototypes`, ``key_init="prototype"``), the point ``L_sim``'s pull
+    converges to, instead of PROL's ``uniform(-1, 1)`` draw. Adam moves a key by
+    about ``lr`` per coordinate and step, so within the few dozen steps of a task
+    uniform keys stay where they were drawn: the test-time matching then routes rows
+    to the prompts of random classes. Measured on sklearn's digits (5 tasks of 2
+    classes): with uniform keys the matching accuracy was 0.50 after the first task
+    (chance) and 0.085 after the fifth, and every test row was predicted as class 0
+    (accuracy on the seen classes after each task: 0.936, 0.249, 0.166, 0.124,
+    0.100); with prototype keys it is 1.00 and 0.60, and the accuracy 1.0, 0.553,
+    0.429, 0.373, 0.346 (Fine-tune: 1.0, 0.424, 0.322, 0.249, 0.176).
+
     Departures from PROL (``anwarmaxsum/PROL``), which works on ViT token maps: the
     generator is an MLP on the vector instead of per-head 1-D convolutions; the
     prompt is added to the feature instead of being prefixed to attention keys and
@@ -201,7 +238,7 @@ class PROLClassifier(BaseContinualClassifier):
     cosines); ``L_gen``'s off-diagonal term is computed (PROL's code computes
     ``GM - GM @ I``, zero); the scalers and shifters are not clamped to
     ``[0.999, 1.001]`` and ``[-1e-4, 1e-4]``; training runs ``max_epochs`` epochs
-    per task instead of one online pass.
+    per task instead of one online pass; the keys start at the class prototypes.
 
     Parameters
     ----------
@@ -218,6 +255,10 @@ class PROLClassifier(BaseContinualClassifier):
         Weight of the off-diagonal part of ``L_gen``.
     freeze_generator : bool, default=True
         Train the generator on the first task only.
+    key_init : {"prototype", "uniform"}, default="prototype"
+        Starting point of a new class's key: its prototype, the mean direction of the
+        class's rows in the task that brings it (:func:`class_prototypes`), or PROL's
+        ``uniform(-1, 1)`` draw.
     ce_scope : {"task", "seen"}, default="task"
     lr : float, default=0.01
         Adam's learning rate (PROL's 0.01).
@@ -269,6 +310,7 @@ class PROLClassifier(BaseContinualClassifier):
         "a_gen": [Interval(numbers.Real, 0, None, closed="left")],
         "off_diagonal_weight": [Interval(numbers.Real, 0, None, closed="left")],
         "freeze_generator": ["boolean"],
+        "key_init": [StrOptions({"prototype", "uniform"})],
     }
 
     def __init__(
@@ -282,6 +324,7 @@ class PROLClassifier(BaseContinualClassifier):
         a_gen=0.1,
         off_diagonal_weight=1.0,
         freeze_generator=True,
+        key_init="prototype",
         ce_scope="task",
         lr=0.01,
         max_epochs=5,
@@ -299,6 +342,7 @@ class PROLClassifier(BaseContinualClassifier):
         self.a_gen = a_gen
         self.off_diagonal_weight = off_diagonal_weight
         self.freeze_generator = freeze_generator
+        self.key_init = key_init
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
@@ -322,6 +366,11 @@ class PROLClassifier(BaseContinualClassifier):
         if self.freeze_generator and self.n_tasks_ > 0:
             net.down.requires_grad_(False)
             net.up.requires_grad_(False)
+        new = torch.as_tensor(self.task_mask_ & ~self.old_mask_, device=X.device)
+        if self.key_init == "prototype" and bool(new.any()):
+            classes = torch.nonzero(new).flatten()
+            with torch.no_grad():
+                net.keys[classes] = class_prototypes(X, y, classes).to(net.keys)
 
     def get_loss(self, y_pred, y_true, X=None, training=False):
         loss = super().get_loss(y_pred, y_true, X=X, training=training)

@@ -11,6 +11,7 @@ import torch.nn.functional as F
 from baselines import PROLClassifier
 from baselines.prol import (
     PROLNet,
+    class_prototypes,
     cross_correlation_loss,
     key_orthogonality_loss,
     key_similarity_loss,
@@ -176,3 +177,57 @@ def test_pickle_mid_stream_continues_identically():
     a.partial_fit(X[y >= 4], y[y >= 4])
     b.partial_fit(X[y >= 4], y[y >= 4])
     np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))
+
+
+def _digits_stream():
+    """sklearn's digits, pixels / 16, 5 tasks of 2 classes; train and test rows."""
+    from sklearn.datasets import load_digits
+    from sklearn.model_selection import train_test_split
+
+    X, y = load_digits(return_X_y=True)
+    return train_test_split(X / 16, y, test_size=0.3, stratify=y, random_state=0)
+
+
+def _seen_accuracy_after_each_task(clf):
+    X_train, X_test, y_train, y_test = _digits_stream()
+    accuracies = []
+    for task in range(5):
+        rows = (y_train >= 2 * task) & (y_train < 2 * task + 2)
+        clf.partial_fit(X_train[rows], y_train[rows], classes=np.arange(10))
+        seen = y_test < 2 * task + 2
+        accuracies.append(clf.score(X_test[seen], y_test[seen]))
+    return accuracies
+
+
+def test_retains_more_than_fine_tuning_on_digits():
+    from baselines import FineTuneClassifier
+
+    prol = _seen_accuracy_after_each_task(PROLClassifier(random_state=0))
+    fine_tune = _seen_accuracy_after_each_task(FineTuneClassifier(random_state=0))
+    # Measured: PROL 1.0, 0.553, 0.429, 0.373, 0.346; Fine-tune 1.0 ... 0.176.
+    assert prol[-1] > fine_tune[-1]
+    assert prol[-1] > 0.2  # chance on the ten classes is 0.1
+
+
+def test_prototype_keys_match_rows_to_their_class_where_uniform_keys_do_not():
+    X_train, X_test, y_train, y_test = _digits_stream()
+    first_train, first_test = y_train < 2, y_test < 2
+
+    def matching_accuracy(key_init):
+        clf = PROLClassifier(key_init=key_init, random_state=0)
+        clf.partial_fit(X_train[first_train], y_train[first_train], classes=np.arange(10))
+        keys = F.normalize(clf.module_.keys[:2].detach(), dim=1)
+        rows = F.normalize(torch.as_tensor(X_test[first_test], dtype=torch.float32), dim=1)
+        return float(((rows @ keys.T).argmax(1).numpy() == y_test[first_test]).mean())
+
+    # The cause of the collapse: within a task's few dozen Adam steps, keys drawn from
+    # uniform(-1, 1) barely move, so the matching that picks the prompt is at chance.
+    assert matching_accuracy("prototype") > 0.95
+    assert matching_accuracy("uniform") < 0.7
+
+
+def test_class_prototypes_are_the_mean_directions_of_the_normalized_rows():
+    X = torch.tensor([[3.0, 0.0], [0.0, 1.0], [1.0, 1.0], [2.0, 2.0]])
+    y = torch.tensor([0, 0, 1, 1])
+    expected = torch.tensor([[1.0, 1.0], [1.0, 1.0]]) / 2**0.5
+    torch.testing.assert_close(class_prototypes(X, y, torch.tensor([0, 1])), expected)

@@ -115,6 +115,40 @@ def _reference_terms(params, mean, factor):
     return identity, static_mean, static_var
 
 
+def _standard_units(mean, factor):
+    """Centre and scale of the standardized units the adapter trains in.
+
+    The centre is the task-1 mean; the scale is the task-1 spread
+    ``sqrt(trace(Sigma) / D)`` (the root mean square of the centred task-1 rows), 1
+    when task 1 has no spread.
+    """
+    scale = float(np.sqrt(np.sum(np.square(factor)) / mean.shape[0]))
+    return mean, (scale if scale > 0 else 1.0)
+
+
+def _to_standard_units(params, center, scale):
+    """Parameters of the same adapter acting on ``z = (x - center) / scale``.
+
+    The weights do not change; the codes and the output are divided by ``scale``
+    (and the output shifted by ``center``), so each bias absorbs its share of the
+    centre and is divided by the scale.
+    """
+    out = dict(params)
+    for bias, weight in (("static_bias", "static_weight"), ("style_bias", "style_weight")):
+        out[bias] = (params[bias] + params[weight] @ center) / scale
+    out["decoder_bias"] = (params["decoder_bias"] - center) / scale
+    return out
+
+
+def _from_standard_units(params, center, scale):
+    """Inverse of :func:`_to_standard_units`: the adapter acting on raw rows."""
+    out = dict(params)
+    for bias, weight in (("static_bias", "static_weight"), ("style_bias", "style_weight")):
+        out[bias] = scale * params[bias] - params[weight] @ center
+    out["decoder_bias"] = center + scale * params["decoder_bias"]
+    return out
+
+
 def _train_adapter(
     params,
     X,
@@ -137,6 +171,12 @@ def _train_adapter(
     a later task, moment matching of the static codes to task 1's) +
     ``lambda_id`` * identity (the style-truncated path maps task-1 rows to
     themselves, computed exactly from task-1 moments).
+
+    Training runs in standardized units (:func:`_standard_units`): rows, task-1
+    moments and parameters are mapped to ``z = (x - mean_1) / spread_1`` and the
+    trained parameters mapped back, so the result does not depend on the units of
+    ``X`` and float32 cannot overflow on large inputs. The losses are those of the
+    standardized rows. A non-finite loss or parameter raises ``FloatingPointError``.
     """
     try:
         import torch
@@ -146,16 +186,20 @@ def _train_adapter(
             "install it with `pip install sklearn-acil[torch]`."
         ) from exc
 
+    center, scale = _standard_units(mean, factor)
+    standard = _to_standard_units(
+        {name: value.astype(np.float64) for name, value in params.items()}, center, scale
+    )
     torch_device = torch.device(device)
     generator = torch.Generator().manual_seed(seed)
     weights = {
-        name: torch.tensor(value, device=torch_device, requires_grad=True)
-        for name, value in params.items()
+        name: torch.tensor(value, dtype=torch.float32, device=torch_device, requires_grad=True)
+        for name, value in standard.items()
     }
     optimizer = torch.optim.Adam(weights.values(), lr=lr)
-    rows = torch.as_tensor(X, dtype=torch.float32, device=torch_device)
-    mean_t = torch.as_tensor(mean, dtype=torch.float32, device=torch_device)
-    factor_t = torch.as_tensor(factor, dtype=torch.float32, device=torch_device)
+    rows = torch.as_tensor((X - center) / scale, dtype=torch.float32, device=torch_device)
+    mean_t = torch.zeros(mean.shape[0], dtype=torch.float32, device=torch_device)
+    factor_t = torch.as_tensor(factor / scale, dtype=torch.float32, device=torch_device)
     n_rows = rows.shape[0]
     losses = {}
     for _ in range(max_epochs):
@@ -178,6 +222,13 @@ def _train_adapter(
                     static, reference_mean, reference_var
                 )
             loss = reconstruction_loss + lambda_dis * disentanglement + lambda_id * identity
+            if not bool(torch.isfinite(loss)):
+                raise FloatingPointError(
+                    f"DisentangledDomainAdapter: the training loss became {loss.item()}. "
+                    "The likely cause is the input scale or outlying rows far from task "
+                    f"1's spread ({scale:.3g}, max |x| of the call: {np.abs(X).max():.3g}); "
+                    "rescale the features or lower `lr`. The call changed nothing."
+                )
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -186,8 +237,17 @@ def _train_adapter(
             totals["disentanglement"] += share * disentanglement.item()
             totals["identity"] += share * identity.item()
         losses = totals
-    trained = {name: value.detach().cpu().numpy() for name, value in weights.items()}
-    return trained, losses
+    trained = {
+        name: value.detach().cpu().numpy().astype(np.float64) for name, value in weights.items()
+    }
+    if not all(np.isfinite(value).all() for value in trained.values()):
+        raise FloatingPointError(
+            "DisentangledDomainAdapter: a parameter became non-finite in training. The "
+            f"likely cause is the input scale (max |x| of the call: {np.abs(X).max():.3g}); "
+            "rescale the features or lower `lr`. The call changed nothing."
+        )
+    raw = _from_standard_units(trained, center, scale)
+    return {name: value.astype(np.float32) for name, value in raw.items()}, losses
 
 
 class DisentangledDomainAdapter(_SessionAlignerMixin):
@@ -254,7 +314,8 @@ class DisentangledDomainAdapter(_SessionAlignerMixin):
         (n_features,).
     training_losses_ : list of dict
         Per call, the last epoch's mean ``reconstruction``, ``disentanglement``
-        and ``identity`` losses.
+        and ``identity`` losses, in standardized units (rows centred by the task-1
+        mean and divided by the task-1 spread).
     n_calls_ : int
         Number of calls learned (tasks seen).
     n_features_in_ : int
@@ -288,6 +349,14 @@ class DisentangledDomainAdapter(_SessionAlignerMixin):
       standard deviation.
     - The first call trains too (it shapes the style code on task 1), but its
       output is the identity: task 1 defines the reference manifold.
+    - **Standardized training.** Every call trains on rows centred by the task-1
+      mean and divided by the task-1 spread ``sqrt(trace(Sigma_1) / D)``, the
+      parameters being mapped to those units and back (the adapter is affine in
+      its biases, so this is exact). Multiplying all inputs by ``c`` multiplies
+      the output by ``c`` and changes nothing else; on raw rows the squared
+      reconstruction error overflowed float32 (NaN) from about 1e19, and the
+      disentanglement term's weight relative to the others depended on the units.
+      A non-finite loss raises ``FloatingPointError`` and the call changes nothing.
 
     Examples
     --------

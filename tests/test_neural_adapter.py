@@ -220,3 +220,87 @@ def test_pickle_mid_stream_continues_identically():
         adapter.partial_fit_transform(tasks[1][0]), copy.partial_fit_transform(tasks[1][0])
     )
     assert_array_equal(adapter.transform(X_b), copy.transform(X_b))
+
+
+class _InjectedFault(RuntimeError):
+    pass
+
+
+def _adam_failing_at_step(monkeypatch, exception, step=2):
+    """Make the adapter's Adam raise ``exception`` at its ``step``-th step."""
+    calls = {"n": 0}
+
+    class FailingAdam(torch.optim.Adam):
+        def step(self, *args, **kwargs):
+            calls["n"] += 1
+            if calls["n"] == step:
+                raise exception
+            return super().step(*args, **kwargs)
+
+    monkeypatch.setattr(torch.optim, "Adam", FailingAdam)
+    return calls
+
+
+def _state_hash(adapter):
+    import joblib
+
+    return joblib.hash({k: v for k, v in vars(adapter).items() if k.endswith("_")})
+
+
+# Batches of 100 rows: the second call's 300 rows give 3 Adam steps an epoch.
+FAULT_PARAMS = dict(SMALL, batch_size=100)
+
+
+@pytest.mark.parametrize("fault", [_InjectedFault("boom"), KeyboardInterrupt()], ids=repr)
+def test_fault_at_second_batch_changes_nothing_and_stream_continues(monkeypatch, fault):
+    tasks, (_, X_b, _) = _shifted_sessions()
+    adapter = DisentangledDomainAdapter(inference="batch", **FAULT_PARAMS).fit(tasks[0][0])
+    before = _state_hash(adapter)
+    with monkeypatch.context() as patch:
+        calls = _adam_failing_at_step(patch, fault)
+        with pytest.raises(type(fault)):
+            adapter.partial_fit(tasks[1][0])
+    assert calls["n"] == 2
+    assert _state_hash(adapter) == before
+    out = adapter.partial_fit_transform(tasks[1][0])
+    reference = DisentangledDomainAdapter(inference="batch", **FAULT_PARAMS).fit(tasks[0][0])
+    assert_array_equal(out, reference.partial_fit_transform(tasks[1][0]))
+    assert _state_hash(adapter) == _state_hash(reference)
+    assert_array_equal(adapter.transform(X_b), reference.transform(X_b))
+
+
+@pytest.mark.parametrize("fault", [_InjectedFault("boom"), KeyboardInterrupt()], ids=repr)
+def test_fault_in_first_call_leaves_adapter_unfitted(monkeypatch, fault):
+    tasks, _ = _shifted_sessions()
+    adapter = DisentangledDomainAdapter(**FAULT_PARAMS)
+    with monkeypatch.context() as patch:
+        _adam_failing_at_step(patch, fault)
+        with pytest.raises(type(fault)):
+            adapter.partial_fit(tasks[0][0])
+    assert not [k for k in vars(adapter) if k.endswith("_")]
+
+
+@pytest.mark.parametrize("scale", [1e6, 1e20])
+def test_training_is_scale_equivariant_and_finite(scale):
+    tasks, (_, X_b, _) = _shifted_sessions()
+    params = dict(SMALL, inference="batch", max_epochs=10)
+    unit = DisentangledDomainAdapter(**params).fit(tasks[0][0])
+    large = DisentangledDomainAdapter(**params).fit(tasks[0][0] * scale)
+    expected = unit.partial_fit_transform(tasks[1][0])
+    out = large.partial_fit_transform(tasks[1][0] * scale)
+    assert np.isfinite(out).all()
+    # Training runs in task-1 standardized units: the units of X do not matter.
+    assert_allclose(out / scale, expected, atol=1e-4 * np.abs(expected).max())
+    assert_allclose(large.transform(X_b * scale) / scale, unit.transform(X_b), atol=1e-3)
+
+
+def test_non_finite_loss_raises_and_changes_nothing():
+    tasks, _ = _shifted_sessions()
+    adapter = DisentangledDomainAdapter(**SMALL).fit(tasks[0][0])
+    before = _state_hash(adapter)
+    # One row 1e30 times task 1's spread: its squared error overflows float32.
+    outlier = tasks[1][0].copy()
+    outlier[0] = 1e30
+    with pytest.raises(FloatingPointError, match="input scale"):
+        adapter.partial_fit(outlier)
+    assert _state_hash(adapter) == before

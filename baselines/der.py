@@ -109,6 +109,14 @@ class DERClassifier(BaseContinualClassifier):
         L-BFGS iterations of the BiC fit.
     elrd : float or None, default=0.99999
         Per-row decay factor of ELRD; None (or 1) keeps the learning rate constant.
+    scale_inputs : bool, default=True
+        Divide every input by ``input_scale_``, the root mean square of the first
+        call's rows. The stored logits, and with them the logit-matching MSE and the
+        BiC fit, grow with the input's scale while the cross-entropy saturates: on raw
+        inputs a thousand times larger than unit variance the defaults still trained
+        without error but ended at 0.12 accuracy on six Gaussian blobs (1.00 at unit
+        scale), and overflowed to NaN above about 1e19. Scaled, the estimator gives
+        the same predictions whatever the units of ``X``. False feeds the raw inputs.
     **kwargs
         Other parameters of :class:`~baselines.BaseContinualClassifier` (``hidden_units``,
         ``ce_scope``, ``lr``, ``max_epochs``, ``batch_size``, ``random_state``...).
@@ -180,9 +188,10 @@ class DERClassifier(BaseContinualClassifier):
         bic_init_scale=1.0,
         bic_max_iter=100,
         elrd=0.99999,
+        scale_inputs=True,
         **kwargs,
     ):
-        super().__init__(module, **kwargs)
+        super().__init__(module, scale_inputs=scale_inputs, **kwargs)
         self.buffer_size = buffer_size
         self.alpha = alpha
         self.beta = beta

@@ -205,3 +205,14 @@ def test_inputs_scaled_by_1e6_learn_or_raise_never_nan(estimator):
     proba = clf.predict_proba(X * 1e6)
     assert np.isfinite(proba).all()
     assert all(torch.isfinite(p).all() for p in clf.module_.parameters())
+
+
+SCALED = [est for est in BASELINES if est.get_params()["scale_inputs"]]
+
+
+@pytest.mark.parametrize("estimator", SCALED, ids=_name)
+def test_scaled_baselines_predict_the_same_whatever_the_units(estimator):
+    X, (X1, y1), (X2, y2) = _two_tasks()
+    unit = clone(estimator).partial_fit(X1, y1).partial_fit(X2, y2)
+    large = clone(estimator).partial_fit(X1 * 1e5, y1).partial_fit(X2 * 1e5, y2)
+    np.testing.assert_allclose(large.predict_proba(X * 1e5), unit.predict_proba(X), atol=1e-3)

@@ -687,8 +687,8 @@ class BaseContinualClassifier(NeuralNetClassifier):
         loss = kwargs.get("loss")
         if loss is not None and not bool(torch.isfinite(loss)):
             raise FloatingPointError(
-                f"{type(self).__name__}: the training loss became {float(loss.detach())} in task "
-                f"{self.n_tasks_}, epoch {len(self.history)}: the network diverged. "
+                f"{type(self).__name__}: the training loss became {float(loss.detach())} in "
+                f"task {self.n_tasks_} (counted from 0): the network diverged. "
                 f"{_scale_hint(self._input_max)} The call was rolled back."
             )
         self.check_finite_weights("after an optimizer step")
@@ -708,8 +708,8 @@ class BaseContinualClassifier(NeuralNetClassifier):
             if not bool(torch.isfinite(param).all()):
                 raise FloatingPointError(
                     f"{type(self).__name__}: weight {name!r} became non-finite {when} in "
-                    f"task {self.n_tasks_}. {_scale_hint(self._input_max)} The call was "
-                    "rolled back."
+                    f"task {self.n_tasks_} (counted from 0). {_scale_hint(self._input_max)} "
+                    "The call was rolled back."
                 )
 
     def partial_fit(self, X, y, classes=None):

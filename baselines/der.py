@@ -8,7 +8,7 @@ from skorch.dataset import unpack_data
 from sklearn.utils._param_validation import Interval, StrOptions
 from torch.nn import functional as F
 
-from ._base import BaseContinualClassifier, masked_cross_entropy
+from ._base import BaseContinualClassifier, _scale_hint, masked_cross_entropy
 
 __all__ = ["DERClassifier", "bias_correct", "independent_buffer_augmentation"]
 
@@ -297,6 +297,12 @@ class DERClassifier(BaseContinualClassifier):
 
         optimizer.step(closure)
         scale, bias = params.detach().tolist()
+        if not (np.isfinite(scale) and np.isfinite(bias)):
+            raise FloatingPointError(
+                f"DERClassifier: the BiC correction diverged (scale {scale}, bias {bias}) "
+                f"in task {self.n_tasks_} (counted from 0). {_scale_hint(self._input_max)} "
+                "The call was rolled back."
+            )
         return scale, bias
 
     def predict_logits(self, X):

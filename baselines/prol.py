@@ -229,7 +229,12 @@ class PROLClassifier(BaseContinualClassifier):
     (chance) and 0.085 after the fifth, and every test row was predicted as class 0
     (accuracy on the seen classes after each task: 0.936, 0.249, 0.166, 0.124,
     0.100); with prototype keys it is 1.00 and 0.60, and the accuracy 1.0, 0.553,
-    0.429, 0.373, 0.346 (Fine-tune: 1.0, 0.424, 0.322, 0.249, 0.176).
+    0.429, 0.373, 0.346 (Fine-tune: 1.0, 0.424, 0.322, 0.249, 0.176). On the
+    generated ``make_lifelong_vpr()`` benchmark, whose descriptors share a large
+    common direction (so prototypes are nearly parallel), the final seen-class
+    accuracy is lower with prototype keys: 15.27 against 19.77 with uniform keys
+    (``python -m benchmarks --methods prol``); ``key_init="uniform"`` gives PROL's
+    own start.
 
     Departures from PROL (``anwarmaxsum/PROL``), which works on ViT token maps: the
     generator is an MLP on the vector instead of per-head 1-D convolutions; the

@@ -25,8 +25,7 @@ what every class-incremental method needs:
   seed per call derived from it (inside ``torch.random.fork_rng``, so the caller's global
   torch generator is left alone), and a ``torch.Generator`` for the shuffling;
 - float32 inside, whatever the input dtype; with ``scale_inputs`` every input is divided by
-  the features' spread in the first call (``input_scale_``, :func:`feature_spread`) before
-  anything sees it.
+  the root mean square of the first call's rows (``input_scale_``) before anything sees it.
 
 How a method plugs in
 ---------------------
@@ -150,18 +149,14 @@ def rollback_on_error(estimator):
         raise
 
 
-def feature_spread(X):
-    """``sqrt(mean_j var(X[:, j]))``, the features' typical standard deviation.
+def root_mean_square(X):
+    """``sqrt(mean(X**2))`` in float64, 1 for an all-zero ``X`` (a scale to divide by).
 
-    The scale sklearn's ``StandardScaler`` divides by, as one number (so the geometry of
-    the rows is kept). For rows without spread (a single row, constant rows) it falls
-    back to their root mean square, and to 1 for all-zero rows.
+    The root mean square, not the features' spread: what drives an SGD step is the
+    inputs' magnitude, offset included (rows of ``100 + noise`` have spread 1).
     """
-    X = np.asarray(X, dtype=np.float64)
-    for scale in (np.sqrt(np.mean(np.var(X, axis=0))), np.sqrt(np.mean(np.square(X)))):
-        if np.isfinite(scale) and scale > 0:
-            return float(scale)
-    return 1.0
+    rms = float(np.sqrt(np.mean(np.square(X, dtype=np.float64)))) if np.size(X) else 0.0
+    return rms if np.isfinite(rms) and rms > 0 else 1.0
 
 
 def _scale_hint(X_max):
@@ -251,9 +246,9 @@ class BaseContinualClassifier(NeuralNetClassifier):
     dropout : float, default=0.0
         Dropout of the default :class:`MLP`.
     scale_inputs : bool, default=False
-        Divide every input (training, replay, inference) by ``input_scale_``, the typical
-        standard deviation of the features in the first call (:func:`feature_spread`): the
-        network then sees features of unit spread whatever the units of ``X``
+        Divide every input (training, replay, inference) by ``input_scale_``, the root mean
+        square of the first call's rows: the network then sees inputs of unit magnitude
+        whatever the units of ``X``
         (multiplying all inputs by ``c > 0`` changes nothing) and plain SGD cannot be
         driven to divergence by large inputs. One scalar, so the geometry of the rows
         (directions and relative norms) is kept.
@@ -305,7 +300,7 @@ class BaseContinualClassifier(NeuralNetClassifier):
     n_samples_seen_ : int
         Number of rows learned.
     input_scale_ : float
-        What inputs are divided by: the features' spread in the first call with
+        What inputs are divided by: the root mean square of the first call's rows with
         ``scale_inputs``, else 1.
     seed_ : int
         Seed drawn from ``random_state`` at the first call; call ``t`` runs under a torch
@@ -633,7 +628,7 @@ class BaseContinualClassifier(NeuralNetClassifier):
                 self.seed_ = int(check_random_state(self.random_state).randint(2**31 - 1))
                 self.n_tasks_ = 0
                 self.n_samples_seen_ = 0
-                self.input_scale_ = feature_spread(X) if self.scale_inputs else 1.0
+                self.input_scale_ = root_mean_square(X) if self.scale_inputs else 1.0
             Xt = self._input_tensor(X)
             seed = int(np.random.SeedSequence([self.seed_, self.n_tasks_]).generate_state(1)[0])
             with torch.random.fork_rng(devices=[]):

@@ -110,8 +110,8 @@ class DERClassifier(BaseContinualClassifier):
     elrd : float or None, default=0.99999
         Per-row decay factor of ELRD; None (or 1) keeps the learning rate constant.
     scale_inputs : bool, default=True
-        Divide every input by ``input_scale_``, the features' typical standard
-        deviation in the first call (:func:`~baselines._base.feature_spread`). The stored logits, and with them the logit-matching MSE and the
+        Divide every input by ``input_scale_``, the root mean square of the first
+        call's rows. The stored logits, and with them the logit-matching MSE and the
         BiC fit, grow with the input's scale while the cross-entropy saturates: on raw
         inputs a thousand times larger than unit variance the defaults still trained
         without error but ended at 0.12 accuracy on six Gaussian blobs (1.00 at unit

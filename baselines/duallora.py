@@ -304,9 +304,8 @@ class DualLoRAClassifier(BaseContinualClassifier):
         Weight of the log task probability added to the logits (0: no calibration).
     dropout : float, default=0.0
     scale_inputs : bool, default=True
-        Divide every input by ``input_scale_``, the features' typical standard
-        deviation in the first call (:func:`~baselines._base.feature_spread`), before
-        the layer, the SVD bases and the memory see it. The SGD
+        Divide every input by ``input_scale_``, the root mean square of the first
+        call's rows, before the layer, the SVD bases and the memory see it. The SGD
         step on ``W0`` and the adapters grows with the input's scale: on raw inputs the
         defaults diverge to NaN once the features are about a thousand times larger
         than unit variance (measured on 32-d Gaussian blobs). Scaled, the estimator

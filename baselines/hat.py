@@ -223,8 +223,8 @@ class HATClassifier(BaseContinualClassifier):
     dropout : float, default=0.2
         Dropout after each gated layer.
     scale_inputs : bool, default=True
-        Divide every input by ``input_scale_``, the features' typical standard
-        deviation in the first call (:func:`~baselines._base.feature_spread`). The first layer's gradient grows with the input's scale, and the
+        Divide every input by ``input_scale_``, the root mean square of the first
+        call's rows. The first layer's gradient grows with the input's scale, and the
         change of its pre-activations per SGD step with its square: on raw inputs the
         defaults diverge to NaN once the features are about a thousand times larger
         than unit variance (measured on 32-d Gaussian blobs). Scaled, the estimator

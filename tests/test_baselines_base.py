@@ -205,10 +205,10 @@ def test_make_buffer_streams_are_seeded_and_independent():
     assert draws[0] == draws[1] != draws[2]
 
 
-def test_scale_inputs_divides_by_the_first_calls_spread_and_ignores_units():
+def test_scale_inputs_divides_by_the_first_calls_rms_and_ignores_units():
     X, y = blobs()
     a = small(scale_inputs=True).partial_fit(X[y < 3], y[y < 3]).partial_fit(X[y >= 3], y[y >= 3])
-    assert a.input_scale_ == pytest.approx(np.sqrt(np.mean(np.var(X[y < 3], axis=0))))
+    assert a.input_scale_ == pytest.approx(np.sqrt(np.mean(X[y < 3] ** 2)))
     b = small(scale_inputs=True).partial_fit(X[y < 3] * 1e7, y[y < 3])
     b.partial_fit(X[y >= 3] * 1e7, y[y >= 3])
     np.testing.assert_allclose(a.predict_proba(X), b.predict_proba(X * 1e7), atol=1e-5)

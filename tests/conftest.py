@@ -1,7 +1,13 @@
 """Test-session settings shared by every test module."""
 
-import pytest
-from threadpoolctl import threadpool_limits
+import os
+
+# scikit-learn's array-API checks (and scipy's array-API support) need this set
+# before scipy is first imported; the test processes of pytest-xdist inherit it.
+os.environ.setdefault("SCIPY_ARRAY_API", "1")
+
+import pytest  # noqa: E402
+from threadpoolctl import threadpool_limits  # noqa: E402
 
 
 @pytest.fixture(autouse=True, scope="session")

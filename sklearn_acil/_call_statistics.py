@@ -39,7 +39,7 @@ import numpy as np
 
 from . import _posterior, _rls
 from ._mixture import partition_temperature, responsibilities
-from ._state import AnalyticState
+from ._state import AnalyticState, appended_record, call_records
 from ._targets import (
     cosine_logits,
     eta_gmm,
@@ -383,14 +383,16 @@ def absorb(previous, model, call, positions, solver):
         previous.centers,
         previous.n_calls + 1,
         reg=previous.reg,
-        call_etas=np.append(previous.call_etas, eta),
-        call_fingerprints=np.vstack([previous.call_fingerprints, _fingerprint(model, call)]),
+        call_records=appended_record(previous.call_records, eta, _fingerprint(model, call)),
     )
 
 
 def _fingerprint(model, call):
+    # Only the call's classes weigh in the label sums: code just those.
+    class_weights = call.class_mass.sum(axis=0)
+    present = np.flatnonzero(class_weights)
     return _posterior.call_fingerprint(
-        call.row_sum, call.class_mass.sum(axis=0), _posterior.label_codes(model.classes)
+        call.row_sum, class_weights[present], _posterior.label_codes(model.classes[present])
     )
 
 
@@ -470,6 +472,5 @@ def remove(previous, model, call, solver):
         previous.centers,
         previous.n_calls,
         reg=previous.reg,
-        call_etas=previous.call_etas[kept],
-        call_fingerprints=previous.call_fingerprints[kept],
+        call_records=call_records(previous.call_etas[kept], previous.call_fingerprints[kept]),
     )

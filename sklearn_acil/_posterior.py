@@ -20,6 +20,7 @@ operations follow, each a pure function on arrays here:
 Nothing here modifies its inputs, so a caller whose operation fails keeps its state.
 """
 
+import functools
 import zlib
 
 import numpy as np
@@ -201,9 +202,7 @@ def call_fingerprint(row_sum, class_weights, class_codes):
     sums over rows, so the rows can be passed again in any order, or reduced over
     chunks; a few floats per call, no rows.
     """
-    directions = np.random.default_rng(_FINGERPRINT_SEED).standard_normal(
-        (_FINGERPRINT_DIRECTIONS, row_sum.shape[0])
-    )
+    directions = _fingerprint_directions(row_sum.shape[0])
     return np.concatenate(
         [
             [class_weights.sum()],
@@ -211,6 +210,16 @@ def call_fingerprint(row_sum, class_weights, class_codes):
             [class_weights @ class_codes, class_weights @ class_codes**2],
         ]
     )
+
+
+@functools.lru_cache(maxsize=8)
+def _fingerprint_directions(n_features):
+    # The same fixed directions for every call of a width (drawn once, read-only).
+    directions = np.random.default_rng(_FINGERPRINT_SEED).standard_normal(
+        (_FINGERPRINT_DIRECTIONS, n_features)
+    )
+    directions.setflags(write=False)
+    return directions
 
 
 def matching_call(fingerprints, fingerprint, rtol=1e-8):

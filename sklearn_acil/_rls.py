@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import linalg, sparse
+from scipy.linalg import lapack
 from threadpoolctl import ThreadpoolController
 
 # Below these sizes (flops) dense work runs on one BLAS thread. Measured with
@@ -172,11 +173,19 @@ def woodbury_update(state, X, Y, eta):
     ``K <- K - eta K X^T (I_B + eta X K X^T)^{-1} X K`` and ``Q <- Q + X^T Y``, with
     ``X`` (B x d) and ``Y`` (B x C) already weighted by ``sqrt(w)``. With
     ``Z = sqrt(eta) X`` and the capacitance ``I + Z K Z^T = L L^T`` (one Cholesky
-    factor, no B x B inverse), ``G = L^{-1} Z K`` (one triangular solve) gives the
-    update as the symmetric product ``K - G^T G``: numpy computes ``G.T @ G`` with
-    a symmetric rank-k update that fills both triangles with the same numbers, so K
-    stays exactly symmetric without a symmetrizing pass. Cost: ``K Z^T`` (2 B d^2),
-    ``Z K Z^T`` (2 B^2 d), ``G`` (B^2 d), ``G^T G`` (B d^2).
+    factor, no B x B inverse), ``G = L^{-1} Z K`` gives the update as the symmetric
+    product ``K - G^T G``: numpy computes ``G.T @ G`` with a symmetric rank-k update
+    that fills both triangles with the same numbers, so K stays exactly symmetric
+    without a symmetrizing pass. Cost: ``Z K`` (2 B d^2), ``Z K Z^T`` (2 B^2 d),
+    ``G`` (B^2 d), ``G^T G`` (B d^2).
+
+    ``Z K`` is computed rather than ``K Z^T`` (its transpose, K being symmetric):
+    OpenBLAS forms the row-major B x d product about twice as fast at small B. For
+    ``B <= EXPLICIT_FACTOR_INVERSE_ROWS`` the triangular solves go through the
+    explicit ``L^{-1}`` (B^3 / 3 flops, then products), which OpenBLAS runs several
+    times faster than its triangular solve of a small system; ``L`` is the factor
+    of ``I + Z K Z^T``, whose eigenvalues are at least 1, so its inverse is as
+    well conditioned as ``L`` itself.
 
     ``state.weights``, if known, is carried to the new state at O(dBC) instead of
     a d^2 C product: since ``K' Z^T = G^T L^{-1}``,
@@ -187,11 +196,12 @@ def woodbury_update(state, X, Y, eta):
     n_rows, d = X.shape
     scaled = X if eta == 1.0 else X * np.sqrt(eta)
     with blas_threads(3.0 * n_rows * d * (d + n_rows)):
-        k_zt = inverse @ scaled.T
-        capacitance = scaled @ k_zt
+        z_k = scaled @ inverse
+        capacitance = z_k @ scaled.T
         capacitance.flat[:: n_rows + 1] += 1.0
         factor = linalg.cholesky(capacitance, lower=True, overwrite_a=True, check_finite=False)
-        gain = linalg.solve_triangular(factor, k_zt.T, lower=True, check_finite=False)
+        solve = _lower_solver(factor)
+        gain = solve(z_k)
         updated = gain.T @ gain
         np.subtract(inverse, updated, out=updated)
         new_weights = None
@@ -199,9 +209,23 @@ def woodbury_update(state, X, Y, eta):
             targets = Y.toarray() if sparse.issparse(Y) else np.asarray(Y)
             residual = targets * (1.0 / np.sqrt(eta))
             residual -= scaled @ weights
-            step = linalg.solve_triangular(factor, residual, lower=True, overwrite_b=True, check_finite=False)
-            new_weights = weights + gain.T @ step
+            new_weights = weights + gain.T @ solve(residual)
     return RLSState(precision=None, inverse=updated, cross=state.cross + X.T @ Y, weights=new_weights)
+
+
+# Up to this many rows a call's triangular solves multiply by the factor's explicit
+# inverse. Measured at d = 384, one thread: B = 32, 12 + 4 us against 65 us for
+# scipy's solve_triangular; B = 256, 1.36 ms against 1.41 ms; B = 2048, slower.
+EXPLICIT_FACTOR_INVERSE_ROWS = 256
+
+
+def _lower_solver(factor):
+    """A function ``M -> L^{-1} M`` for the lower Cholesky factor ``L`` (B x B)."""
+    if factor.shape[0] <= EXPLICIT_FACTOR_INVERSE_ROWS:
+        factor_inverse, info = lapack.dtrtri(factor, lower=1)
+        if info == 0:
+            return lambda rhs: factor_inverse @ rhs
+    return lambda rhs: linalg.solve_triangular(factor, rhs, lower=True, check_finite=False)
 
 
 def update_costs(state, n_rows, predicting=False):

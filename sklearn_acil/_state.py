@@ -40,10 +40,45 @@ from . import _posterior, _rls
 def _read_only(array):
     # A fresh C-ordered copy (these arrays are small): the state owns it, and a
     # copy of the state (pickle, deepcopy) is the same state byte for byte,
-    # strides included.
+    # strides included. An array that is already a read-only C-ordered array of
+    # its own (one a previous snapshot froze, passed on unchanged) is kept.
+    if (
+        isinstance(array, np.ndarray)
+        and not array.flags.writeable
+        and array.flags.c_contiguous
+        and array.base is None
+    ):
+        return array
     array = np.array(array, order="C")
     array.setflags(write=False)
     return array
+
+
+# Calls per block of the call records. A call appends to the last block only, so
+# its cost does not grow with the stream (a stream of 10^5 small calls would
+# otherwise copy all its records on every call).
+CALL_RECORD_BLOCK = 1024
+
+
+def call_records(etas, fingerprints):
+    """The blocks of call records: rows ``[eta, fingerprint...]``, read-only.
+
+    ``etas`` (n,) and ``fingerprints`` (n, FINGERPRINT_SIZE) in call order.
+    """
+    table = np.column_stack([np.asarray(etas, dtype=np.float64), np.asarray(fingerprints, dtype=np.float64)])
+    table = table.reshape(-1, 1 + _posterior.FINGERPRINT_SIZE)
+    return tuple(
+        _read_only(table[start : start + CALL_RECORD_BLOCK])
+        for start in range(0, len(table), CALL_RECORD_BLOCK)
+    )
+
+
+def appended_record(records, eta, fingerprint):
+    """``records`` with one call's ``[eta, fingerprint...]`` appended: O(block), not O(calls)."""
+    row = np.concatenate([[float(eta)], fingerprint])[np.newaxis]
+    if records and len(records[-1]) < CALL_RECORD_BLOCK:
+        return records[:-1] + (_read_only(np.vstack([records[-1], row])),)
+    return records + (_read_only(row),)
 
 
 def _freeze_component(state):
@@ -77,10 +112,11 @@ class AnalyticState:
         Calls learned (``unlearn`` does not change it).
     reg : float
         The ``reg * I`` that every component's R contains.
-    call_etas : ndarray of shape (n_records,)
-        The Gram factor ``eta`` each call still in the state was learned with.
-    call_fingerprints : ndarray of shape (n_records, n_sums)
-        Each such call's :func:`~._posterior.call_fingerprint`.
+    call_records : tuple of ndarray
+        Per call still in the state, in blocks (:func:`call_records`): the Gram
+        factor ``eta`` it was learned with and its
+        :func:`~._posterior.call_fingerprint` (read them as :attr:`call_etas` and
+        :attr:`call_fingerprints`).
     solved : dict
         Cache of quantities derived from this state alone (filled on first use).
     """
@@ -93,13 +129,13 @@ class AnalyticState:
     centers: np.ndarray
     n_calls: int
     reg: float
-    call_etas: np.ndarray
-    call_fingerprints: np.ndarray
+    call_records: tuple
     solved: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
-        for name in ("classes", "learned_mask", "class_mass", "centers", "call_etas", "call_fingerprints"):
+        for name in ("classes", "learned_mask", "class_mass", "centers"):
             object.__setattr__(self, name, _read_only(getattr(self, name)))
+        object.__setattr__(self, "call_records", tuple(_read_only(r) for r in self.call_records))
         object.__setattr__(
             self, "components", tuple(_freeze_component(s) for s in self.components)
         )
@@ -120,9 +156,23 @@ class AnalyticState:
         class_mass = np.zeros((len(centers), len(classes)))
         return cls(
             classes, learned, components, class_mass, projection, centers, n_calls=0,
-            reg=float(reg), call_etas=np.zeros(0),
-            call_fingerprints=np.zeros((0, _posterior.FINGERPRINT_SIZE)),
+            reg=float(reg), call_records=(),
         )
+
+    @property
+    def call_etas(self):
+        """The Gram factor ``eta`` of each call still in the state, in call order."""
+        return self._record_table()[:, 0]
+
+    @property
+    def call_fingerprints(self):
+        """Each such call's :func:`~._posterior.call_fingerprint`, in call order."""
+        return self._record_table()[:, 1:]
+
+    def _record_table(self):
+        if not self.call_records:
+            return np.zeros((0, 1 + _posterior.FINGERPRINT_SIZE))
+        return np.vstack(self.call_records)
 
     @property
     def class_counts(self):
@@ -299,6 +349,8 @@ def merged(first, second, classes, reg, solver):
         first.centers,
         first.n_calls + second.n_calls,
         reg=float(reg),
-        call_etas=np.concatenate([first.call_etas, second.call_etas]),
-        call_fingerprints=np.vstack([first.call_fingerprints, second.call_fingerprints]),
+        call_records=call_records(
+            np.concatenate([first.call_etas, second.call_etas]),
+            np.vstack([first.call_fingerprints, second.call_fingerprints]),
+        ),
     )

@@ -208,6 +208,12 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     1.0
     """
 
+    # A call never changes an object the estimator holds: it builds a new
+    # snapshot and rebinds one attribute (and validate_data rebinds
+    # n_features_in_). IncrementalPipeline then saves the attribute dict for its
+    # all-or-nothing restore, without a deep copy of the state.
+    _rebinds_state = True
+
     _parameter_constraints = {
         "reg": [Interval(Real, 0, None, closed="neither")],
         "targets": [StrOptions({"onehot", "teacher"})],

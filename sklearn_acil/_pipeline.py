@@ -103,15 +103,21 @@ def _all_or_nothing():
     a step that only rebinds its attributes is restored object for object
     (``joblib.hash`` equal, views included), and the step objects themselves
     stay the ones every reference points to. A step that cannot be
-    deep-copied is saved by its attribute dict only.
+    deep-copied is saved by its attribute dict only, and so is a step that
+    declares (class attribute ``_rebinds_state = True``, the analytic
+    classifiers) that it never changes an object it holds, only rebinds its
+    attributes to new ones: its deep copy (a d x d matrix per component, about
+    10% of a small-batch call at d = 384) would restore nothing the dict does not.
     """
     saved = []
 
     def save(step):
-        try:
-            deep = vars(copy.deepcopy(step))
-        except Exception:  # not deep-copyable: rebinding steps are still restored
-            deep = None
+        deep = None
+        if getattr(step, "_rebinds_state", False) is not True:
+            try:
+                deep = vars(copy.deepcopy(step))
+            except Exception:  # not deep-copyable: rebinding steps are still restored
+                deep = None
         saved.append((step, dict(vars(step)), deep))
 
     try:

@@ -433,6 +433,43 @@ def test_a_failure_in_any_step_restores_every_step(monkeypatch, index, cls, meth
     assert_allclose(pipe[-1].coef_, never_failed[-1].coef_, rtol=0, atol=1e-12)
 
 
+def test_an_analytic_final_step_is_restored_without_a_deep_copy(monkeypatch):
+    # The analytic classifiers only rebind their attributes (_rebinds_state):
+    # the pipeline keeps their attribute dict, and a failed call inside the
+    # classifier still leaves every step byte-identical.
+    import copy
+
+    import sklearn_acil._analytic as analytic
+
+    tasks = _tasks()
+    pipe = make_incremental_pipeline(SessionAligner(), SLAMClassifier(random_state=0))
+    for X, y in tasks[:2]:
+        pipe.partial_fit(X, y, classes=np.arange(6))
+    before = [joblib.hash(step) for _, step in pipe.steps]
+    copied = []
+    real_deepcopy = copy.deepcopy
+
+    def recording_deepcopy(value, *args, **kwargs):
+        copied.append(type(value).__name__)
+        return real_deepcopy(value, *args, **kwargs)
+
+    def absorb_fails(*args, **kwargs):
+        raise RuntimeError("injected failure")
+
+    with monkeypatch.context() as patch:
+        patch.setattr("sklearn_acil._pipeline.copy.deepcopy", recording_deepcopy)
+        patch.setattr(analytic, "absorb", absorb_fails)
+        with pytest.raises(RuntimeError, match="injected failure"):
+            pipe.partial_fit(*tasks[2])
+    assert copied == ["SessionAligner"]
+    assert [joblib.hash(step) for _, step in pipe.steps] == before
+    reference = make_incremental_pipeline(SessionAligner(), SLAMClassifier(random_state=0))
+    for X, y in tasks:
+        reference.partial_fit(X, y, classes=np.arange(6))
+    pipe.partial_fit(*tasks[2])
+    assert_array_equal(pipe.decision_function(tasks[2][0]), reference.decision_function(tasks[2][0]))
+
+
 def test_a_failed_call_restores_a_neural_final_step(monkeypatch):
     pytest.importorskip("torch")
     from baselines import FineTuneClassifier

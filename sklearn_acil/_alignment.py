@@ -2,6 +2,11 @@
 
 The maths lives in the module-level functions, which work on arrays; the
 estimators only validate input, keep the task-1 reference and call them.
+
+The functions take any array-API namespace (numpy, torch, ``array_api_strict``,
+on any device): with ``sklearn.set_config(array_api_dispatch=True)`` the
+estimators keep their fitted arrays in the input's namespace and on its device.
+numpy inputs run the same numpy calls as without dispatch.
 """
 
 from numbers import Real
@@ -9,6 +14,15 @@ from numbers import Real
 import numpy as np
 from scipy import linalg
 from sklearn.base import BaseEstimator, OneToOneFeatureMixin, TransformerMixin, _fit_context
+from sklearn.utils._array_api import (
+    _add_to_diagonal,
+    _is_numpy_namespace,
+    _max_precision_float_dtype,
+    check_same_namespace,
+    get_namespace,
+    get_namespace_and_device,
+    move_to,
+)
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils._set_output import _wrap_data_with_container
 from sklearn.utils.multiclass import check_classification_targets
@@ -19,42 +33,71 @@ from ._utils import rollback_on_error
 __all__ = ["MomentAligner", "AnalyticDomainAdapter"]
 
 
-def _source_moments(X, eps):
+def _source_moments(X, eps, xp=None):
     """Mean and stabilised population variance of the call's rows (Eq. 1).
 
     ``mu_src = mean(X)``, ``sigma2_src = mean((X - mu_src)**2) + eps`` (ddof=0);
     ``eps`` is added here, once, as Eq. 1 writes it.
     """
-    mean = X.mean(axis=0)
-    var = X.var(axis=0) + eps
+    xp, _ = get_namespace(X, xp=xp)
+    mean = xp.mean(X, axis=0)
+    var = xp.var(X, axis=0) + eps
     return mean, var
 
 
-def _moment_align(X, source_mean, source_var, reference_mean, reference_var, eps):
+def _moment_align(X, source_mean, source_var, reference_mean, reference_var, eps, xp=None):
     """Standardise rows with the source moments and rescale to the reference (Eq. 2).
 
     ``x_vda = (x - mu_src) / sqrt(sigma2_src) * sqrt(sigma2_task1 + eps) + mu_task1``.
     ``source_var`` already holds its ``eps`` (Eq. 1); ``reference_var`` is the raw
     task-1 population variance and gets its ``eps`` here, as Eq. 2 writes it.
     """
-    scale = np.sqrt(reference_var + eps) / np.sqrt(source_var)
+    xp, _ = get_namespace(X, xp=xp)
+    scale = xp.sqrt(reference_var + eps) / xp.sqrt(source_var)
     return (X - source_mean) * scale + reference_mean
 
 
-def _class_prototypes(X, y):
+def _label_codes(y, xp, device):
+    """Codes ``0..n_labels-1`` of the labels in sorted order, in ``xp`` on ``device``.
+
+    The labels stay in their own namespace to be sorted (they may be strings,
+    which only numpy holds); only the integer codes move to the rows' namespace.
+    """
+    y_xp, _ = get_namespace(y)
+    labels, codes = y_xp.unique_inverse(y)
+    return move_to(codes, xp=xp, device=device), labels.shape[0]
+
+
+def _class_prototypes(X, y, xp=None):
     """Class centroids of the rows, one row per label present (Eq. 3).
 
     Returns the prototype matrix ``P`` of shape (n_labels, n_features), labels in
-    sorted order.
+    sorted order. numpy sums the rows of all classes in one scatter-add; the array
+    API has none, so other namespaces average each class's rows in turn (as
+    scikit-learn's ``discriminant_analysis._class_means`` does).
     """
-    _, codes = np.unique(y, return_inverse=True)
-    counts = np.bincount(codes)
-    sums = np.zeros((counts.shape[0], X.shape[1]), dtype=X.dtype)
-    np.add.at(sums, codes, X)
-    return sums / counts[:, None]
+    xp, _, device = get_namespace_and_device(X, xp=xp)
+    codes, n_labels = _label_codes(y, xp, device)
+    if _is_numpy_namespace(xp):
+        counts = np.bincount(codes, minlength=n_labels)
+        sums = np.zeros((n_labels, X.shape[1]), dtype=X.dtype)
+        np.add.at(sums, codes, X)
+        return sums / counts[:, None]
+    return xp.stack([xp.mean(X[codes == label], axis=0) for label in range(n_labels)])
 
 
-def _geometric_projection(prototypes, alpha, reg):
+def _solve_positive_definite(matrix, rhs, xp):
+    """``matrix^{-1} rhs`` for a symmetric positive-definite ``matrix``.
+
+    numpy uses LAPACK's Cholesky solver through scipy; the array API standard has
+    a general ``linalg.solve`` only, which is exact for this small C x C system too.
+    """
+    if _is_numpy_namespace(xp):
+        return linalg.solve(matrix, rhs, assume_a="pos")
+    return xp.linalg.solve(matrix, rhs)
+
+
+def _geometric_projection(prototypes, alpha, reg, xp=None):
     """Closed-form geometric projection ``P_geom`` from class prototypes (Eq. 4-5).
 
     With centred prototypes ``A = P - mean(P)`` (C x D) and
@@ -65,13 +108,14 @@ def _geometric_projection(prototypes, alpha, reg):
     push-through identity ``A^T A (A^T A + C reg I)^{-1} = A^T (A A^T + C reg I)^{-1} A``:
     one C x C positive-definite solve instead of a D x D one, same matrix.
     """
-    n_prototypes, n_features = prototypes.shape
-    centred = prototypes - prototypes.mean(axis=0)
+    xp, _ = get_namespace(prototypes, xp=xp)
+    n_prototypes = prototypes.shape[0]
+    centred = prototypes - xp.mean(prototypes, axis=0)
     gram = centred @ centred.T
-    gram[np.diag_indices_from(gram)] += n_prototypes * reg
-    shrinkage = centred.T @ linalg.solve(gram, centred, assume_a="pos")
+    _add_to_diagonal(gram, n_prototypes * reg, xp)
+    shrinkage = centred.T @ _solve_positive_definite(gram, centred, xp)
     projection = alpha * shrinkage
-    projection[np.diag_indices_from(projection)] += 1.0 - alpha
+    _add_to_diagonal(projection, 1.0 - alpha, xp)
     return projection
 
 
@@ -104,15 +148,14 @@ class _SessionAlignerMixin(OneToOneFeatureMixin, TransformerMixin, BaseEstimator
         for attribute in [name for name in vars(self) if name.endswith("_")]:
             delattr(self, attribute)
 
-    def _validate_call(self, X, y, first_call):
+    def _validate_call(self, X, y, first_call, xp):
         requires_y = self.__sklearn_tags__().target_tags.required
+        dtype = [xp.float64, xp.float32]
         if requires_y:
-            X, y = validate_data(
-                self, X, y, reset=first_call, dtype=[np.float64, np.float32]
-            )
+            X, y = validate_data(self, X, y, reset=first_call, dtype=dtype)
             check_classification_targets(y)
         else:
-            X = validate_data(self, X, reset=first_call, dtype=[np.float64, np.float32])
+            X = validate_data(self, X, reset=first_call, dtype=dtype)
         return X, y
 
     def _partial_fit_transform(self, X, y, reset=False):
@@ -122,17 +165,20 @@ class _SessionAlignerMixin(OneToOneFeatureMixin, TransformerMixin, BaseEstimator
             if reset:
                 self._reset()
             first_call = not hasattr(self, "n_calls_")
-            X, y = self._validate_call(X, y, first_call)
-            X64 = X.astype(np.float64, copy=False)
+            if not first_call:
+                check_same_namespace(X, self, attribute="reference_mean_", method="partial_fit")
+            xp, _, device = get_namespace_and_device(X)
+            X, y = self._validate_call(X, y, first_call, xp)
+            X_float = xp.astype(X, _max_precision_float_dtype(xp, device), copy=False)
             if first_call:
-                aligned, fitted = self._learn_first_call(X64, y)
+                aligned, fitted = self._learn_first_call(X_float, y)
                 fitted["n_calls_"] = 1
             else:
-                aligned, fitted = self._learn_later_call(X64, y)
+                aligned, fitted = self._learn_later_call(X_float, y)
                 fitted["n_calls_"] = self.n_calls_ + 1
         for name, value in fitted.items():
             setattr(self, name, value)
-        return aligned.astype(X.dtype, copy=False)
+        return xp.astype(aligned, X.dtype, copy=False)
 
     @_fit_context(prefer_skip_nested_validation=True)
     def partial_fit(self, X, y=None):
@@ -237,11 +283,15 @@ class _SessionAlignerMixin(OneToOneFeatureMixin, TransformerMixin, BaseEstimator
             The rows, in the input's float dtype.
         """
         check_is_fitted(self)
-        X = validate_data(self, X, reset=False, dtype=[np.float64, np.float32])
+        check_same_namespace(X, self, attribute="reference_mean_", method="transform")
+        xp, _, device = get_namespace_and_device(X)
+        X = validate_data(self, X, reset=False, dtype=[xp.float64, xp.float32])
         if self.inference == "identity":
-            return X.copy()
-        aligned = self._align_batch(X.astype(np.float64, copy=False))
-        return aligned.astype(X.dtype, copy=False)
+            return xp.asarray(X, copy=True)
+        aligned = self._align_batch(
+            xp.astype(X, _max_precision_float_dtype(xp, device), copy=False)
+        )
+        return xp.astype(aligned, X.dtype, copy=False)
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
@@ -323,7 +373,8 @@ class MomentAligner(_SessionAlignerMixin):
         self.inference = inference
 
     def _learn_first_call(self, X, y):
-        fitted = {"reference_mean_": X.mean(axis=0), "reference_var_": X.var(axis=0)}
+        xp, _ = get_namespace(X)
+        fitted = {"reference_mean_": xp.mean(X, axis=0), "reference_var_": xp.var(X, axis=0)}
         return X, fitted
 
     def _learn_later_call(self, X, y):
@@ -334,6 +385,11 @@ class MomentAligner(_SessionAlignerMixin):
         return _moment_align(
             X, source_mean, source_var, self.reference_mean_, self.reference_var_, self.eps
         )
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.array_api_support = True
+        return tags
 
 
 class AnalyticDomainAdapter(MomentAligner):
@@ -418,7 +474,8 @@ class AnalyticDomainAdapter(MomentAligner):
 
     def _learn_first_call(self, X, y):
         aligned, fitted = super()._learn_first_call(X, y)
-        fitted["geometric_projection_"] = np.eye(X.shape[1])
+        xp, _, device = get_namespace_and_device(X)
+        fitted["geometric_projection_"] = xp.eye(X.shape[1], dtype=X.dtype, device=device)
         return aligned, fitted
 
     def _learn_later_call(self, X, y):

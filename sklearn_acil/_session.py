@@ -4,13 +4,20 @@ Training rows pass unchanged; the aligner only accumulates their exact mean and
 population variance (Chan's merge, O(D) memory). At inference a session, in time
 order, is standardised with its own moments (``mode="session"``) or with the
 moments of its rows so far (``mode="causal"``) and rescaled to the reference, in
-the form of Eq. 1-2. The maths lives in the module-level functions, on arrays.
+the form of Eq. 1-2. The maths lives in the module-level functions, on arrays
+of any array-API namespace: with ``sklearn.set_config(array_api_dispatch=True)``
+the reference moments live in the input's namespace and on its device.
 """
 
 from numbers import Integral, Real
 
-import numpy as np
 from sklearn.base import BaseEstimator, OneToOneFeatureMixin, TransformerMixin, _fit_context
+from sklearn.utils._array_api import (
+    _max_precision_float_dtype,
+    check_same_namespace,
+    get_namespace,
+    get_namespace_and_device,
+)
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils._set_output import _wrap_data_with_container
 from sklearn.utils.validation import check_is_fitted, validate_data
@@ -30,9 +37,10 @@ def _merge_moments(count, mean, var, X):
     the population variance (ddof=0) is ``M2 / n``. Exact for any split of the
     rows into calls, without keeping any row. ``count == 0`` means nothing seen.
     """
+    xp, _ = get_namespace(X)
     n_new = X.shape[0]
-    new_mean = X.mean(axis=0)
-    new_m2 = X.var(axis=0) * n_new
+    new_mean = xp.mean(X, axis=0)
+    new_m2 = xp.var(X, axis=0) * n_new
     if count == 0:
         return n_new, new_mean, new_m2 / n_new
     total = count + n_new
@@ -52,16 +60,19 @@ def _running_moments(X, count=0, mean=None, m2=None):
     subtraction ``S2 - S1**2 / k`` well conditioned); each prefix is then merged
     with the earlier rows by Chan's formula, row by row in one vectorised step.
 
-    Returns ``counts`` (n_rows, 1), ``means`` and ``variances`` (n_rows,
-    n_features), and the state after the last row: ``(count, mean, m2)``.
+    Returns ``means`` and ``variances`` (n_rows, n_features) and the state after
+    the last row: ``(count, mean, m2)``.
     """
+    xp, _, device = get_namespace_and_device(X)
     n_rows = X.shape[0]
-    local_counts = np.arange(1, n_rows + 1, dtype=np.float64)[:, None]
-    pivot = X.mean(axis=0)
+    local_counts = xp.arange(1, n_rows + 1, dtype=X.dtype, device=device)[:, None]
+    pivot = xp.mean(X, axis=0)
     shifted = X - pivot
-    sums = np.cumsum(shifted, axis=0)
+    sums = xp.cumulative_sum(shifted, axis=0)
     local_means = pivot + sums / local_counts
-    local_m2 = np.maximum(np.cumsum(shifted**2, axis=0) - sums**2 / local_counts, 0.0)
+    local_m2 = xp.clip(
+        xp.cumulative_sum(shifted**2, axis=0) - sums**2 / local_counts, min=0.0
+    )
     if count == 0:
         counts, means, m2s = local_counts, local_means, local_m2
     else:
@@ -69,8 +80,10 @@ def _running_moments(X, count=0, mean=None, m2=None):
         delta = local_means - mean
         means = mean + delta * (local_counts / counts)
         m2s = m2 + local_m2 + delta**2 * (count * local_counts / counts)
-    state = (int(counts[-1, 0]), means[-1].copy(), m2s[-1].copy())
-    return counts, means, m2s / counts, state
+    # Copies, so that the state does not hold the whole chunk's arrays alive.
+    last_mean = xp.asarray(means[-1, :], copy=True)
+    last_m2 = xp.asarray(m2s[-1, :], copy=True)
+    return means, m2s / counts, (count + n_rows, last_mean, last_m2)
 
 
 def _causal_align(X, reference_mean, reference_var, eps, warm_up, state=(0, None, None)):
@@ -83,10 +96,13 @@ def _causal_align(X, reference_mean, reference_var, eps, warm_up, state=(0, None
     ``warm_up`` rows (one row has variance 0). Returns the rows and the state
     after them.
     """
-    counts, means, variances, new_state = _running_moments(X, *state)
+    means, variances, new_state = _running_moments(X, *state)
     aligned = _moment_align(X, means, variances + eps, reference_mean, reference_var, eps)
-    warming = counts[:, 0] < warm_up
-    aligned[warming] = X[warming]
+    # Row i of the chunk is row state[0] + i of the session: the warming rows
+    # are a prefix of the chunk.
+    n_warming = min(X.shape[0], max(0, warm_up - 1 - state[0]))
+    if n_warming:
+        aligned[:n_warming, :] = X[:n_warming, :]
     return aligned, new_state
 
 
@@ -213,15 +229,17 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
                 for attribute in [name for name in vars(self) if name.endswith("_")]:
                     delattr(self, attribute)
             first_call = not hasattr(self, "n_samples_seen_")
-            X = validate_data(self, X, reset=first_call, dtype=[np.float64, np.float32])
+            if not first_call:
+                check_same_namespace(X, self, attribute="mean_", method="partial_fit")
+            xp, _, device = get_namespace_and_device(X)
+            X = validate_data(self, X, reset=first_call, dtype=[xp.float64, xp.float32])
+            X_float = xp.astype(X, _max_precision_float_dtype(xp, device), copy=False)
             if first_call:
-                moments = _merge_moments(0, None, None, X.astype(np.float64, copy=False))
+                moments = _merge_moments(0, None, None, X_float)
             else:
-                moments = _merge_moments(
-                    self.n_samples_seen_, self.mean_, self.var_, X.astype(np.float64, copy=False)
-                )
+                moments = _merge_moments(self.n_samples_seen_, self.mean_, self.var_, X_float)
         self.n_samples_seen_, self.mean_, self.var_ = moments
-        return X
+        return X, xp
 
     @_fit_context(prefer_skip_nested_validation=True)
     def partial_fit(self, X, y=None):
@@ -261,8 +279,8 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
         X_out : ndarray of shape (n_samples, n_features)
             A copy of the rows, in the input's float dtype.
         """
-        X_out = self._partial_fit(X, reset=False).copy()
-        return _wrap_data_with_container("transform", X_out, X, self)
+        X_valid, xp = self._partial_fit(X, reset=False)
+        return _wrap_data_with_container("transform", xp.asarray(X_valid, copy=True), X, self)
 
     @_fit_context(prefer_skip_nested_validation=True)
     def fit(self, X, y=None):
@@ -299,7 +317,8 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
         X_out : ndarray of shape (n_samples, n_features)
             A copy of the rows, in the input's float dtype.
         """
-        return self._partial_fit(X, reset=True).copy()
+        X_valid, xp = self._partial_fit(X, reset=True)
+        return xp.asarray(X_valid, copy=True)
 
     def transform(self, X):
         """Map one session, rows in time order, onto the reference moments.
@@ -315,14 +334,18 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
             The aligned rows, in the input's float dtype.
         """
         check_is_fitted(self)
-        X = validate_data(self, X, reset=False, dtype=[np.float64, np.float32])
-        X64 = X.astype(np.float64, copy=False)
+        check_same_namespace(X, self, attribute="mean_", method="transform")
+        xp, _, device = get_namespace_and_device(X)
+        X = validate_data(self, X, reset=False, dtype=[xp.float64, xp.float32])
+        X_float = xp.astype(X, _max_precision_float_dtype(xp, device), copy=False)
         if self.mode == "session":
-            source_mean, source_var = _source_moments(X64, self.eps)
-            aligned = _moment_align(X64, source_mean, source_var, self.mean_, self.var_, self.eps)
+            source_mean, source_var = _source_moments(X_float, self.eps)
+            aligned = _moment_align(
+                X_float, source_mean, source_var, self.mean_, self.var_, self.eps
+            )
         else:
-            aligned, _ = _causal_align(X64, self.mean_, self.var_, self.eps, self.warm_up)
-        return aligned.astype(X.dtype, copy=False)
+            aligned, _ = _causal_align(X_float, self.mean_, self.var_, self.eps, self.warm_up)
+        return xp.astype(aligned, X.dtype, copy=False)
 
     def new_session(self):
         """Start aligning a session frame by frame (``mode="causal"`` online).
@@ -339,6 +362,7 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
         tags.transformer_tags.preserves_dtype = ["float64", "float32"]
+        tags.array_api_support = True
         return tags
 
     def _expected_failed_checks(self):
@@ -413,6 +437,7 @@ class OnlineSession:
         self.aligner = aligner
         # The aligner replaces its arrays on each call, never edits them in
         # place, so holding them fixes the reference for this session.
+        self._reference_mean = aligner.mean_
         self._reference = (aligner.mean_, aligner.var_, aligner.eps, aligner.warm_up)
         self._state = (0, None, None)
 
@@ -433,11 +458,18 @@ class OnlineSession:
         frames_out : ndarray of shape (n_frames, n_features)
             The aligned frames, in the input's float dtype.
         """
-        X = validate_data(self.aligner, frames, reset=False, dtype=[np.float64, np.float32])
+        check_same_namespace(frames, self, attribute="_reference_mean", method="transform")
+        xp, _, device = get_namespace_and_device(frames)
+        X = validate_data(self.aligner, frames, reset=False, dtype=[xp.float64, xp.float32])
         reference_mean, reference_var, eps, warm_up = self._reference
         aligned, self._state = _causal_align(
-            X.astype(np.float64, copy=False), reference_mean, reference_var, eps, warm_up, self._state
+            xp.astype(X, _max_precision_float_dtype(xp, device), copy=False),
+            reference_mean,
+            reference_var,
+            eps,
+            warm_up,
+            self._state,
         )
         return _wrap_data_with_container(
-            "transform", aligned.astype(X.dtype, copy=False), frames, self.aligner
+            "transform", xp.astype(aligned, X.dtype, copy=False), frames, self.aligner
         )

@@ -19,8 +19,8 @@ from sklearn.utils._array_api import (
     _is_numpy_namespace,
     _max_precision_float_dtype,
     check_same_namespace,
+    device,
     get_namespace,
-    get_namespace_and_device,
     move_to,
 )
 from sklearn.utils._param_validation import Interval, StrOptions
@@ -31,6 +31,18 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 from ._utils import rollback_on_error
 
 __all__ = ["MomentAligner", "AnalyticDomainAdapter"]
+
+
+def _namespace_and_device(X, xp=None):
+    """``get_namespace_and_device`` for one array, at no cost when dispatch is off.
+
+    scikit-learn's version first screens its arguments for data frames and
+    sparse matrices, some microseconds a call even on numpy; a frame-by-frame
+    stream pays it on every call. Without dispatch the namespace is numpy and
+    the device None, as scikit-learn's helper would say.
+    """
+    xp, is_array_api = get_namespace(X, xp=xp)
+    return xp, (device(X) if is_array_api else None)
 
 
 def _source_moments(X, eps, xp=None):
@@ -57,15 +69,15 @@ def _moment_align(X, source_mean, source_var, reference_mean, reference_var, eps
     return (X - source_mean) * scale + reference_mean
 
 
-def _label_codes(y, xp, device):
-    """Codes ``0..n_labels-1`` of the labels in sorted order, in ``xp`` on ``device``.
+def _label_codes(y, xp, target_device):
+    """Codes ``0..n_labels-1`` of the labels in sorted order, in ``xp`` on ``target_device``.
 
     The labels stay in their own namespace to be sorted (they may be strings,
     which only numpy holds); only the integer codes move to the rows' namespace.
     """
     y_xp, _ = get_namespace(y)
     labels, codes = y_xp.unique_inverse(y)
-    return move_to(codes, xp=xp, device=device), labels.shape[0]
+    return move_to(codes, xp=xp, device=target_device), labels.shape[0]
 
 
 def _class_prototypes(X, y, xp=None):
@@ -76,8 +88,8 @@ def _class_prototypes(X, y, xp=None):
     API has none, so other namespaces average each class's rows in turn (as
     scikit-learn's ``discriminant_analysis._class_means`` does).
     """
-    xp, _, device = get_namespace_and_device(X, xp=xp)
-    codes, n_labels = _label_codes(y, xp, device)
+    xp, device_ = _namespace_and_device(X, xp=xp)
+    codes, n_labels = _label_codes(y, xp, device_)
     if _is_numpy_namespace(xp):
         counts = np.bincount(codes, minlength=n_labels)
         sums = np.zeros((n_labels, X.shape[1]), dtype=X.dtype)
@@ -167,9 +179,9 @@ class _SessionAlignerMixin(OneToOneFeatureMixin, TransformerMixin, BaseEstimator
             first_call = not hasattr(self, "n_calls_")
             if not first_call:
                 check_same_namespace(X, self, attribute="reference_mean_", method="partial_fit")
-            xp, _, device = get_namespace_and_device(X)
+            xp, device_ = _namespace_and_device(X)
             X, y = self._validate_call(X, y, first_call, xp)
-            X_float = xp.astype(X, _max_precision_float_dtype(xp, device), copy=False)
+            X_float = xp.astype(X, _max_precision_float_dtype(xp, device_), copy=False)
             if first_call:
                 aligned, fitted = self._learn_first_call(X_float, y)
                 fitted["n_calls_"] = 1
@@ -284,12 +296,12 @@ class _SessionAlignerMixin(OneToOneFeatureMixin, TransformerMixin, BaseEstimator
         """
         check_is_fitted(self)
         check_same_namespace(X, self, attribute="reference_mean_", method="transform")
-        xp, _, device = get_namespace_and_device(X)
+        xp, device_ = _namespace_and_device(X)
         X = validate_data(self, X, reset=False, dtype=[xp.float64, xp.float32])
         if self.inference == "identity":
             return xp.asarray(X, copy=True)
         aligned = self._align_batch(
-            xp.astype(X, _max_precision_float_dtype(xp, device), copy=False)
+            xp.astype(X, _max_precision_float_dtype(xp, device_), copy=False)
         )
         return xp.astype(aligned, X.dtype, copy=False)
 
@@ -474,8 +486,8 @@ class AnalyticDomainAdapter(MomentAligner):
 
     def _learn_first_call(self, X, y):
         aligned, fitted = super()._learn_first_call(X, y)
-        xp, _, device = get_namespace_and_device(X)
-        fitted["geometric_projection_"] = xp.eye(X.shape[1], dtype=X.dtype, device=device)
+        xp, device_ = _namespace_and_device(X)
+        fitted["geometric_projection_"] = xp.eye(X.shape[1], dtype=X.dtype, device=device_)
         return aligned, fitted
 
     def _learn_later_call(self, X, y):

@@ -16,13 +16,12 @@ from sklearn.utils._array_api import (
     _max_precision_float_dtype,
     check_same_namespace,
     get_namespace,
-    get_namespace_and_device,
 )
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils._set_output import _wrap_data_with_container
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from ._alignment import _moment_align, _source_moments
+from ._alignment import _moment_align, _namespace_and_device, _source_moments
 from ._utils import rollback_on_error
 
 __all__ = ["SessionAligner", "OnlineSession"]
@@ -63,16 +62,16 @@ def _running_moments(X, count=0, mean=None, m2=None):
     Returns ``means`` and ``variances`` (n_rows, n_features) and the state after
     the last row: ``(count, mean, m2)``.
     """
-    xp, _, device = get_namespace_and_device(X)
+    xp, device_ = _namespace_and_device(X)
     n_rows = X.shape[0]
-    local_counts = xp.arange(1, n_rows + 1, dtype=X.dtype, device=device)[:, None]
+    local_counts = xp.arange(1, n_rows + 1, dtype=X.dtype, device=device_)[:, None]
     pivot = xp.mean(X, axis=0)
     shifted = X - pivot
     sums = xp.cumulative_sum(shifted, axis=0)
     local_means = pivot + sums / local_counts
-    local_m2 = xp.clip(
-        xp.cumulative_sum(shifted**2, axis=0) - sums**2 / local_counts, min=0.0
-    )
+    # A 0-d zero: the standard's maximum takes arrays (its clip would copy on numpy).
+    zero = xp.zeros((), dtype=X.dtype, device=device_)
+    local_m2 = xp.maximum(xp.cumulative_sum(shifted**2, axis=0) - sums**2 / local_counts, zero)
     if count == 0:
         counts, means, m2s = local_counts, local_means, local_m2
     else:
@@ -231,9 +230,9 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
             first_call = not hasattr(self, "n_samples_seen_")
             if not first_call:
                 check_same_namespace(X, self, attribute="mean_", method="partial_fit")
-            xp, _, device = get_namespace_and_device(X)
+            xp, device_ = _namespace_and_device(X)
             X = validate_data(self, X, reset=first_call, dtype=[xp.float64, xp.float32])
-            X_float = xp.astype(X, _max_precision_float_dtype(xp, device), copy=False)
+            X_float = xp.astype(X, _max_precision_float_dtype(xp, device_), copy=False)
             if first_call:
                 moments = _merge_moments(0, None, None, X_float)
             else:
@@ -335,9 +334,9 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
         """
         check_is_fitted(self)
         check_same_namespace(X, self, attribute="mean_", method="transform")
-        xp, _, device = get_namespace_and_device(X)
+        xp, device_ = _namespace_and_device(X)
         X = validate_data(self, X, reset=False, dtype=[xp.float64, xp.float32])
-        X_float = xp.astype(X, _max_precision_float_dtype(xp, device), copy=False)
+        X_float = xp.astype(X, _max_precision_float_dtype(xp, device_), copy=False)
         if self.mode == "session":
             source_mean, source_var = _source_moments(X_float, self.eps)
             aligned = _moment_align(
@@ -459,11 +458,11 @@ class OnlineSession:
             The aligned frames, in the input's float dtype.
         """
         check_same_namespace(frames, self, attribute="_reference_mean", method="transform")
-        xp, _, device = get_namespace_and_device(frames)
+        xp, device_ = _namespace_and_device(frames)
         X = validate_data(self.aligner, frames, reset=False, dtype=[xp.float64, xp.float32])
         reference_mean, reference_var, eps, warm_up = self._reference
         aligned, self._state = _causal_align(
-            xp.astype(X, _max_precision_float_dtype(xp, device), copy=False),
+            xp.astype(X, _max_precision_float_dtype(xp, device_), copy=False),
             reference_mean,
             reference_var,
             eps,

@@ -141,7 +141,7 @@ class _SessionAlignerMixin(OneToOneFeatureMixin, TransformerMixin, BaseEstimator
 
     The first learned call is the reference (task 1) and passes unchanged; every
     later call is aligned to it. Subclasses implement ``_learn_first_call``,
-    ``_learn_later_call`` (both return the call's aligned rows, as float64, and
+    ``_learn_later_call`` (both return the call's aligned rows, in float64, and
     the fitted attributes to set) and ``_align_batch`` for ``inference="batch"``.
     ``fit`` and ``fit_transform`` drop the learned state and learn one call, whose
     alignment is the identity: so ``fit_transform(X)`` equals ``fit(X).transform(X)``.
@@ -230,8 +230,8 @@ class _SessionAlignerMixin(OneToOneFeatureMixin, TransformerMixin, BaseEstimator
 
         Returns
         -------
-        X_aligned : ndarray of shape (n_samples, n_features)
-            The aligned rows, in the input's float dtype.
+        X_aligned : array of shape (n_samples, n_features)
+            The aligned rows, in the input's float dtype, namespace and device.
         """
         aligned = self._partial_fit_transform(X, y)
         return _wrap_data_with_container("transform", aligned, X, self)
@@ -271,8 +271,8 @@ class _SessionAlignerMixin(OneToOneFeatureMixin, TransformerMixin, BaseEstimator
 
         Returns
         -------
-        X_out : ndarray of shape (n_samples, n_features)
-            The rows, in the input's float dtype.
+        X_out : array of shape (n_samples, n_features)
+            The rows, in the input's float dtype, namespace and device.
         """
         return self._partial_fit_transform(X, y, reset=True)
 
@@ -291,8 +291,8 @@ class _SessionAlignerMixin(OneToOneFeatureMixin, TransformerMixin, BaseEstimator
 
         Returns
         -------
-        X_out : ndarray of shape (n_samples, n_features)
-            The rows, in the input's float dtype.
+        X_out : array of shape (n_samples, n_features)
+            The rows, in the input's float dtype, namespace and device.
         """
         check_is_fitted(self)
         check_same_namespace(X, self, attribute="reference_mean_", method="transform")
@@ -334,9 +334,9 @@ class MomentAligner(_SessionAlignerMixin):
 
     Attributes
     ----------
-    reference_mean_ : ndarray of shape (n_features,)
-        Task-1 mean (float64).
-    reference_var_ : ndarray of shape (n_features,)
+    reference_mean_ : array of shape (n_features,)
+        Task-1 mean (float64), in the input's namespace and on its device.
+    reference_var_ : array of shape (n_features,)
         Task-1 population variance, without ``eps`` (float64).
     n_calls_ : int
         Number of calls learned (tasks seen).
@@ -357,6 +357,14 @@ class MomentAligner(_SessionAlignerMixin):
     Training output and inference output differ by design, as in
     :class:`~sklearn.preprocessing.TargetEncoder`. Since a single call is its own
     reference, ``fit_transform(X)`` is ``X`` and equals ``fit(X).transform(X)``.
+
+    Array API: with ``sklearn.set_config(array_api_dispatch=True)`` the rows may
+    be any array-API array (torch tensors on any device, ``array_api_strict``).
+    The fitted arrays then live in the namespace and on the device of the first
+    call's rows, and the outputs come back there; later calls and ``transform``
+    must use the same namespace and device (a ``ValueError`` says so otherwise).
+    The statistics are float64 there too (float32 on a device without float64,
+    such as Apple's MPS). numpy rows run the same numpy code, dispatch or not.
 
     Examples
     --------
@@ -433,11 +441,11 @@ class AnalyticDomainAdapter(MomentAligner):
 
     Attributes
     ----------
-    reference_mean_ : ndarray of shape (n_features,)
-        Task-1 mean (float64).
-    reference_var_ : ndarray of shape (n_features,)
+    reference_mean_ : array of shape (n_features,)
+        Task-1 mean (float64), in the input's namespace and on its device.
+    reference_var_ : array of shape (n_features,)
         Task-1 population variance, without ``eps`` (float64).
-    geometric_projection_ : ndarray of shape (n_features, n_features)
+    geometric_projection_ : array of shape (n_features, n_features)
         ``P_geom`` of the latest call (the identity after the first call).
     n_calls_ : int
         Number of calls learned (tasks seen).
@@ -456,6 +464,16 @@ class AnalyticDomainAdapter(MomentAligner):
     "unique local labels present in task t"). ``Sigma_proto`` has rank at most
     C - 1, so ``P_geom`` is computed with one C x C solve (push-through
     identity) rather than a D x D inverse; the matrix is the same.
+
+    Array API: with ``sklearn.set_config(array_api_dispatch=True)`` the rows may
+    be any array-API array (torch tensors on any device, ``array_api_strict``).
+    The fitted arrays then live in the namespace and on the device of the first
+    call's rows, and the outputs come back there; later calls and ``transform``
+    must use the same namespace and device (a ``ValueError`` says so otherwise).
+    The statistics are float64 there too (float32 on a device without float64,
+    such as Apple's MPS). numpy rows run the same numpy code, dispatch or not.
+    The labels may stay numpy (strings, say): they are sorted there, and only
+    their integer codes move to the rows' device.
 
     Examples
     --------

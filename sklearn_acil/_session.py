@@ -140,9 +140,10 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
 
     Attributes
     ----------
-    mean_ : ndarray of shape (n_features,)
-        Mean of all training rows seen (float64).
-    var_ : ndarray of shape (n_features,)
+    mean_ : array of shape (n_features,)
+        Mean of all training rows seen (float64), in the input's namespace
+        and on its device.
+    var_ : array of shape (n_features,)
         Population variance (ddof=0) of all training rows seen, without ``eps``
         (float64).
     n_samples_seen_ : int
@@ -185,6 +186,15 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
     :class:`~sklearn.preprocessing.TargetEncoder`; with ``mode="session"`` the
     training rows as one session map to themselves, so ``fit(X).transform(X)``
     equals ``fit_transform(X)`` up to rounding.
+
+    Array API: with ``sklearn.set_config(array_api_dispatch=True)`` the rows may
+    be any array-API array (torch tensors on any device, ``array_api_strict``).
+    The fitted arrays then live in the namespace and on the device of the first
+    call's rows, and the outputs come back there; later calls and ``transform``
+    must use the same namespace and device (a ``ValueError`` says so otherwise).
+    The statistics are float64 there too (float32 on a device without float64,
+    such as Apple's MPS). numpy rows run the same numpy code, dispatch or not.
+    An :class:`OnlineSession` follows its aligner's namespace and device.
 
     Examples
     --------
@@ -275,8 +285,8 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
 
         Returns
         -------
-        X_out : ndarray of shape (n_samples, n_features)
-            A copy of the rows, in the input's float dtype.
+        X_out : array of shape (n_samples, n_features)
+            A copy of the rows, in the input's float dtype, namespace and device.
         """
         X_valid, xp = self._partial_fit(X, reset=False)
         return _wrap_data_with_container("transform", xp.asarray(X_valid, copy=True), X, self)
@@ -313,8 +323,8 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
 
         Returns
         -------
-        X_out : ndarray of shape (n_samples, n_features)
-            A copy of the rows, in the input's float dtype.
+        X_out : array of shape (n_samples, n_features)
+            A copy of the rows, in the input's float dtype, namespace and device.
         """
         X_valid, xp = self._partial_fit(X, reset=True)
         return xp.asarray(X_valid, copy=True)
@@ -329,8 +339,8 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
 
         Returns
         -------
-        X_out : ndarray of shape (n_samples, n_features)
-            The aligned rows, in the input's float dtype.
+        X_out : array of shape (n_samples, n_features)
+            The aligned rows, in the input's float dtype, namespace and device.
         """
         check_is_fitted(self)
         check_same_namespace(X, self, attribute="mean_", method="transform")
@@ -454,8 +464,8 @@ class OnlineSession:
 
         Returns
         -------
-        frames_out : ndarray of shape (n_frames, n_features)
-            The aligned frames, in the input's float dtype.
+        frames_out : array of shape (n_frames, n_features)
+            The aligned frames, in the input's float dtype, namespace and device.
         """
         check_same_namespace(frames, self, attribute="_reference_mean", method="transform")
         xp, device_ = _namespace_and_device(frames)

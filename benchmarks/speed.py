@@ -23,6 +23,12 @@ then a one-row ``decision_function``), and the public code's form re-implemented
 torch (:class:`PublicRecursiveForm`, float64 and float32), contestants alternating
 turn by turn in one process, the GEMM rate measured in every round; the peak
 resident memory of each form over a stream, each in a fresh process.
+
+On a GPU (``--device cuda``, :func:`side_by_side` with ``device=``), the same
+comparison runs on the device alone: our ``auto`` fed torch tensors on it with
+``array_api_dispatch`` on (float64 and float32 inputs, the state float64 as SPEC
+§6 asks), the public form on it in float64 and float32, the Gram bound from the
+device's float64 GEMM rate; every timed turn ends with a device synchronisation.
 """
 
 import argparse
@@ -31,6 +37,8 @@ import json
 import logging
 import math
 import multiprocessing
+import os
+import sys
 import time
 import tracemalloc
 from pathlib import Path
@@ -43,6 +51,7 @@ __all__ = [
     "gemm_rate",
     "measure",
     "side_by_side",
+    "cuda_available",
     "thread_sweep",
     "render",
     "missed_targets",
@@ -264,7 +273,8 @@ class PublicRecursiveForm:
     every batch. Its ``K X^T Gamma X K`` written left to right costs one more d^3 product
     a batch; this re-implementation groups it as ``(K X^T) (Gamma (X K))``, the cheaper
     reading, so that the comparison does not flatter us. ``dtype`` is
-    ``torch.float64`` (the public code's default) or ``torch.float32``.
+    ``torch.float64`` (the public code's default) or ``torch.float32``; ``device``
+    is the torch device of its state (default: torch's default device).
 
     Examples
     --------
@@ -281,13 +291,13 @@ class PublicRecursiveForm:
     True
     """
 
-    def __init__(self, n_features, n_classes, reg=0.1, dtype=None):
+    def __init__(self, n_features, n_classes, reg=0.1, dtype=None, device=None):
         import torch
 
         self._torch = torch
         dtype = torch.float64 if dtype is None else dtype
-        self.inverse = torch.eye(n_features, dtype=dtype) / reg
-        self.weights = torch.zeros((n_features, n_classes), dtype=dtype)
+        self.inverse = torch.eye(n_features, dtype=dtype, device=device) / reg
+        self.weights = torch.zeros((n_features, n_classes), dtype=dtype, device=device)
         self._eyes = {}
 
     def partial_fit(self, X, Y):
@@ -295,7 +305,7 @@ class PublicRecursiveForm:
         torch = self._torch
         n_rows = X.shape[0]
         if n_rows not in self._eyes:
-            self._eyes[n_rows] = torch.eye(n_rows, dtype=X.dtype)
+            self._eyes[n_rows] = torch.eye(n_rows, dtype=X.dtype, device=X.device)
         K = self.inverse
         gamma = torch.inverse(self._eyes[n_rows] + X @ K @ X.T)
         k_xt = K @ X.T
@@ -312,13 +322,17 @@ class _Stream:
 
     Our estimators get the raw rows (they validate and normalize them inside the
     timed call); the public form gets them already L2-normalized and as torch
-    tensors with one-hot targets, so its timings hold its update only.
+    tensors with one-hot targets, so its timings hold its update only. With a
+    torch ``device``, every tensor is made on it before any timing, our raw rows
+    and labels too (:meth:`raw_tensors`).
     """
 
-    def __init__(self, d, batch, n_classes, pool=4, seed=0):
+    def __init__(self, d, batch, n_classes, pool=4, seed=0, device=None):
         self.raw = _Batches(d, batch, n_classes, pool=pool, seed=seed)
         self.classes = self.raw.classes
+        self.device = device
         self._tensors = {}
+        self._raw_tensors = {}
 
     def tensors(self, dtype):
         if dtype not in self._tensors:
@@ -327,9 +341,23 @@ class _Stream:
             items = []
             for X, y in self.raw.items:
                 X = X / np.linalg.norm(X, axis=1, keepdims=True)
-                items.append((torch.from_numpy(X).to(dtype), torch.from_numpy(np.eye(len(self.classes))[y]).to(dtype)))
+                Y = np.eye(len(self.classes))[y]
+                items.append(
+                    (torch.from_numpy(X).to(self.device, dtype), torch.from_numpy(Y).to(self.device, dtype))
+                )
             self._tensors[dtype] = items
         return self._tensors[dtype]
+
+    def raw_tensors(self, dtype):
+        """The raw rows as ``dtype`` tensors and the labels as int64 tensors, on the device."""
+        if dtype not in self._raw_tensors:
+            import torch
+
+            self._raw_tensors[dtype] = [
+                (torch.from_numpy(X).to(self.device, dtype), torch.from_numpy(y).to(self.device))
+                for X, y in self.raw.items
+            ]
+        return self._raw_tensors[dtype]
 
 
 def _ours(solver, predict_ready):
@@ -354,13 +382,35 @@ def _public(dtype_name):
         import torch
 
         dtype = getattr(torch, dtype_name)
-        form = PublicRecursiveForm(stream.raw.items[0][0].shape[1], n_classes, dtype=dtype)
+        form = PublicRecursiveForm(stream.raw.items[0][0].shape[1], n_classes, dtype=dtype, device=stream.device)
         items = stream.tensors(dtype)
 
         def step(i):
             X, Y = items[i % len(items)]
             form.partial_fit(X, Y)
             form.decision_function(X[:1])
+
+        return step
+
+    return make
+
+
+def _ours_on_device(solver, predict_ready, dtype_name):
+    """Our estimator fed torch tensors on the stream's device (array_api_dispatch is on)."""
+
+    def make(stream, n_classes):
+        import torch
+
+        from sklearn_acil import AnalyticClassifier
+
+        estimator = AnalyticClassifier(solver=solver, targets="onehot")
+        items = stream.raw_tensors(getattr(torch, dtype_name))
+
+        def step(i):
+            X, y = items[i % len(items)]
+            estimator.partial_fit(X, y, classes=stream.classes)
+            if predict_ready:
+                estimator.decision_function(X[:1])
 
         return step
 
@@ -376,6 +426,18 @@ CONTESTANTS = {
     "public form float32": (_public("float32"), True),
 }
 OURS_READY, PUBLIC_F64, PUBLIC_F32 = "ours auto, predict-ready", "public form float64", "public form float32"
+OURS_READY_F32 = "ours auto, predict-ready, float32 input"
+
+# The contestants of a run on a torch device (all need torch): every input is a
+# tensor on the device, ours with array_api_dispatch on. Ours keeps a float64
+# state for float32 input (SPEC §6), so its float32 row differs in the input only.
+DEVICE_CONTESTANTS = {
+    "ours auto": (_ours_on_device("auto", predict_ready=False, dtype_name="float64"), True),
+    OURS_READY: (_ours_on_device("auto", predict_ready=True, dtype_name="float64"), True),
+    OURS_READY_F32: (_ours_on_device("auto", predict_ready=True, dtype_name="float32"), True),
+    PUBLIC_F64: (_public("float64"), True),
+    PUBLIC_F32: (_public("float32"), True),
+}
 
 
 def _torch_available():
@@ -384,37 +446,74 @@ def _torch_available():
     return importlib.util.find_spec("torch") is not None
 
 
-def _square_gemm(size, rng):
-    """A closure timing one ``size`` x ``size`` float64 GEMM; returns its flop/s."""
+def _square_gemm(size, rng, device=None):
+    """A closure timing one ``size`` x ``size`` float64 GEMM; returns its flop/s.
+
+    numpy's without a ``device``; else torch's on that device, synchronised.
+    """
     A, B = rng.normal(size=(size, size)), rng.normal(size=(size, size))
+    if device is not None:
+        import torch
+
+        A, B = torch.from_numpy(A).to(device), torch.from_numpy(B).to(device)
+    synchronize = _synchronizer(device)
 
     def rate():
+        synchronize()
         started = time.perf_counter()
         A @ B
+        synchronize()
         return 2.0 * size**3 / (time.perf_counter() - started)
 
     return rate
 
 
-def _side_by_side_config(d, batch, names, n_classes, rounds, turn_rows, gemm, progress):
+def _synchronizer(device):
+    """A callable that waits for the device's queued work (a no-op off CUDA)."""
+    if device is None:
+        return lambda: None
+    import torch
+
+    device = torch.device(device)
+    if device.type == "cuda":
+        return lambda: torch.cuda.synchronize(device)
+    return lambda: None
+
+
+def cuda_available():
+    """True when torch is installed and sees a CUDA GPU."""
+    import importlib.util
+
+    if importlib.util.find_spec("torch") is None:
+        return False
+    import torch
+
+    return torch.cuda.is_available()
+
+
+def _side_by_side_config(d, batch, names, n_classes, rounds, turn_rows, gemm, progress, contestants=None, device=None):
     """Best rows/s of each contestant and the best GEMM rate, alternating turn by turn.
 
     A turn runs ``ceil(turn_rows / B)`` calls of one contestant and is timed as a
-    whole; the contestants' order rotates from round to round so that none always
-    follows the same neighbour. Every contestant keeps streaming into its own state
-    across rounds, after one untimed warm-up turn (so that ``auto`` has settled on
-    its form).
+    whole (up to the device's synchronisation, on a GPU); the contestants' order
+    rotates from round to round so that none always follows the same neighbour.
+    Every contestant keeps streaming into its own state across rounds, after one
+    untimed warm-up turn (so that ``auto`` has settled on its form).
     """
-    stream = _Stream(d, batch, n_classes)
+    contestants = CONTESTANTS if contestants is None else contestants
+    stream = _Stream(d, batch, n_classes, device=device)
     calls = max(1, math.ceil(turn_rows / batch))
-    steps = {name: CONTESTANTS[name][0](stream, n_classes) for name in names}
+    steps = {name: contestants[name][0](stream, n_classes) for name in names}
     counters = dict.fromkeys(names, 0)
+    synchronize = _synchronizer(device)
 
     def turn(name):
+        synchronize()
         started = time.perf_counter()
         for _ in range(calls):
             steps[name](counters[name])
             counters[name] += 1
+        synchronize()
         return calls * batch / (time.perf_counter() - started)
 
     for name in names:
@@ -439,6 +538,7 @@ def side_by_side(
     gemm_size=2048,
     memory=(1024, 2048, 50),
     progress=True,
+    device=None,
 ):
     """Our streaming paths against the public ACIL code's form, at every (d, B) and thread count.
 
@@ -462,6 +562,12 @@ def side_by_side(
         process; None skips it.
     progress : bool
         Show a progress bar on stderr.
+    device : str or None
+        None (default): our estimators on numpy, the public form in torch on the
+        CPU. A torch device (``"cuda"``, or ``"cpu"`` to exercise the path): the
+        :data:`DEVICE_CONTESTANTS`, every input a tensor on that device, ours with
+        ``array_api_dispatch`` on; the GEMM rate is the device's; ``memory`` is
+        not measured (peak resident memory says nothing of a device's).
 
     Returns
     -------
@@ -474,24 +580,39 @@ def side_by_side(
 
     from ._threads import limited_threads
 
-    names = [name for name, (_, torch_needed) in CONTESTANTS.items() if _torch_available() or not torch_needed]
-    if len(names) < len(CONTESTANTS):
-        logger.warning("torch is not installed: the public form's columns are left out.")
-    else:
+    if device is not None:
+        import sklearn
         import torch  # noqa: F401  (imported first, so that limited_threads limits it too)
+
+        contestants, names, memory = DEVICE_CONTESTANTS, list(DEVICE_CONTESTANTS), None
+        dispatch = sklearn.config_context(array_api_dispatch=True)
+    else:
+        import contextlib
+
+        contestants, dispatch = CONTESTANTS, contextlib.nullcontext()
+        names = [name for name, (_, torch_needed) in CONTESTANTS.items() if _torch_available() or not torch_needed]
+        if len(names) < len(CONTESTANTS):
+            logger.warning("torch is not installed: the public form's columns are left out.")
+        else:
+            import torch  # noqa: F401  (imported first, so that limited_threads limits it too)
     rng = np.random.default_rng(1)
-    gemm = _square_gemm(gemm_size, rng)
+    gemm = _square_gemm(gemm_size, rng, device=device)
     rows = []
     bar = tqdm(total=len(threads) * len(configs) * rounds, desc="speed, side by side", unit="round", disable=not progress)
-    with bar:
+    with bar, dispatch:
         for n_threads in threads:
             with limited_threads(n_threads):
                 for d, batch in configs:
                     bar.set_postfix_str(f"threads={n_threads} d={d} B={batch}")
-                    best, rate, calls = _side_by_side_config(d, batch, names, n_classes, rounds, turn_rows, gemm, bar)
+                    best, rate, calls = _side_by_side_config(
+                        d, batch, names, n_classes, rounds, turn_rows, gemm, bar, contestants, device
+                    )
                     rows.append(_side_by_side_row(d, batch, n_threads, calls, best, rate))
+    config = {"n_classes": n_classes, "rounds": rounds, "turn_rows": turn_rows, "gemm_size": gemm_size}
+    if device is not None:
+        config["device"] = str(device)
     result = {
-        "config": {"n_classes": n_classes, "rounds": rounds, "turn_rows": turn_rows, "gemm_size": gemm_size},
+        "config": config,
         "contestants": names,
         "rows": rows,
         "memory": None,
@@ -511,6 +632,8 @@ def _side_by_side_row(d, batch, n_threads, calls, best, rate):
     for public in (PUBLIC_F64, PUBLIC_F32):
         if public in best:
             row[f"predict-ready / {public}"] = best[OURS_READY] / best[public]
+    if OURS_READY_F32 in best:
+        row[f"predict-ready float32 input / {PUBLIC_F32}"] = best[OURS_READY_F32] / best[PUBLIC_F32]
     return row
 
 
@@ -642,13 +765,20 @@ def render_side_by_side(result):
         if f"predict-ready / {PUBLIC_F64}" in r:
             line["predict-ready / public f64 (goal >= 2)"] = _ratio_cell(r[f"predict-ready / {PUBLIC_F64}"], 2.0)
             line["predict-ready / public f32 (goal >= 1)"] = _ratio_cell(r[f"predict-ready / {PUBLIC_F32}"], 1.0)
+        if f"predict-ready float32 input / {PUBLIC_F32}" in r:
+            line["predict-ready f32 input / public f32"] = f"{r[f'predict-ready float32 input / {PUBLIC_F32}']:.2f}"
         goal = 0.8 if (r["d"], r["batch"]) == (384, 2048) else None
         line["auto / Gram bound (goal >= 0.8 at 384, 2048)"] = _bound_cell(r["auto / gram bound"], goal)
         ratios.append(line)
     ratios = pd.DataFrame(ratios).fillna("")
     c = result["config"]
+    where = (
+        f"on {c['device']}: every input a torch tensor there, ours with array_api_dispatch on; "
+        if c.get("device")
+        else ""
+    )
     lines = [
-        f"Side by side with the public ACIL code's form (C={c['n_classes']}, float64 state unless named; "
+        f"Side by side with the public ACIL code's form ({where}C={c['n_classes']}, float64 state unless named; "
         f"fastest of {c['rounds']} alternating turns of about {c['turn_rows']} rows; "
         "predict-ready = partial_fit, then decision_function on one row):",
         "",
@@ -772,6 +902,17 @@ def build_parser():
     side.add_argument("--turn-rows", type=int, default=2048, help="rows per turn (default 2048)")
     side.add_argument("--memory-config", type=_config_list, default=[(1024, 2048)], help="DxB of the peak-memory stream")
     side.add_argument("--memory-calls", type=int, default=50, help="calls of the peak-memory stream (default 50; 0 skips it)")
+    parser.add_argument(
+        "--device",
+        choices=["cpu", "cuda"],
+        default="cpu",
+        help=(
+            "cpu (default): every table, on the CPU; cuda: only the side-by-side comparison, on the "
+            "GPU (ours fed torch tensors there with array_api_dispatch on, the public form there; "
+            "float64 and float32), written to speed-cuda.md and speed-cuda.json; exits 2 when torch "
+            "sees no GPU"
+        ),
+    )
     parser.add_argument("--thread-sweep", action="store_true", help="only time 1 against 2 BLAS threads per operation and size")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
@@ -785,10 +926,17 @@ def main(argv=None):
     if min(sizes) < 1 or args.memory_calls < 0 or any(len(pair) != 2 for pair in args.configs + args.memory_config):
         logger.error("All sizes must be positive.")
         return 2
+    if args.device == "cuda":
+        problem = _cuda_run_problem(args)
+        if problem:
+            logger.error(problem)
+            return 2
     from ._threads import limited_threads
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.device == "cuda":
+        return _device_run(args, out, "cuda")
     if args.thread_sweep:
         text = render_thread_sweep(thread_sweep(progress=not args.no_progress))
         print(text)
@@ -827,6 +975,49 @@ def main(argv=None):
     return 1 if (missed and args.strict) else 0
 
 
+def _cuda_run_problem(args):
+    """Why ``--device cuda`` cannot run here, or None; checked before any work."""
+    if args.thread_sweep:
+        return "--thread-sweep times numpy's BLAS threads; it does not run with --device cuda."
+    if not args.configs:
+        return "--device cuda runs the side-by-side comparison only: give it at least one --configs pair."
+    if not cuda_available():
+        return (
+            "--device cuda: torch sees no GPU here (torch is not installed or torch.cuda.is_available() "
+            "is False). Run on a machine with a CUDA GPU, or use --device cpu."
+        )
+    # scikit-learn's array API dispatch needs scipy's, which is read when scipy is
+    # first imported: set it now, or say why it cannot be.
+    if os.environ.get("SCIPY_ARRAY_API") != "1":
+        if "scipy" in sys.modules:
+            return "--device cuda needs SCIPY_ARRAY_API=1 set before scipy is imported; set it in the environment."
+        os.environ["SCIPY_ARRAY_API"] = "1"
+    return None
+
+
+def _device_run(args, out, device):
+    """The side-by-side comparison on a torch ``device``: report, ``speed-<device>.md`` and ``.json``."""
+    result = side_by_side(
+        configs=args.configs,
+        threads=args.thread_counts,
+        n_classes=args.classes,
+        rounds=args.rounds,
+        turn_rows=args.turn_rows,
+        gemm_size=args.gemm_size,
+        memory=None,
+        progress=not args.no_progress,
+        device=device,
+    )
+    text = render_side_by_side(result)
+    print(text)
+    (out / f"speed-{device}.md").write_text(text + "\n", encoding="utf-8")
+    (out / f"speed-{device}.json").write_text(json.dumps(result, indent=1), encoding="utf-8")
+    missed = _missed_side_by_side(result)
+    if missed:
+        logger.warning("Performance targets missed (see the tables above): %s", "; ".join(missed))
+    return 1 if (missed and args.strict) else 0
+
+
 def missed_targets(result):
     """The targets a speed result misses (a ratio above the Gram bound counts as missed)."""
     t = result["targets"]
@@ -837,7 +1028,13 @@ def missed_targets(result):
         missed.append(f"partial_fit (auto) / naive Eq. 16 = {t['auto_over_naive']:.1f}")
     if t["memory_growth"] > 0.05:
         missed.append(f"memory growth {100 * t['memory_growth']:.1f}%")
-    for row in (result.get("side_by_side") or {}).get("rows", []):
+    return missed + _missed_side_by_side(result.get("side_by_side") or {})
+
+
+def _missed_side_by_side(side):
+    """The SPEC §6 targets a side-by-side result misses."""
+    missed = []
+    for row in side.get("rows", []):
         where = f"d={row['d']} B={row['batch']} threads={row['threads']}"
         for public, goal in ((PUBLIC_F64, 2.0), (PUBLIC_F32, 1.0)):
             ratio = row.get(f"predict-ready / {public}")
@@ -845,7 +1042,7 @@ def missed_targets(result):
                 missed.append(f"{where}: predict-ready / {public} = {ratio:.2f} < {goal:g}")
         if (row["d"], row["batch"]) == (384, 2048) and not 0.8 <= row["auto / gram bound"] <= 1.0:
             missed.append(f"{where}: auto / Gram bound = {row['auto / gram bound']:.2f}")
-    peaks = {m["contestant"]: m["peak_mb"] for m in (result.get("side_by_side") or {}).get("memory") or []}
+    peaks = {m["contestant"]: m["peak_mb"] for m in side.get("memory") or []}
     if OURS_READY in peaks and PUBLIC_F32 in peaks and peaks[OURS_READY] > peaks[PUBLIC_F32]:
         missed.append(f"peak memory {peaks[OURS_READY]:.1f} MB > public float32 {peaks[PUBLIC_F32]:.1f} MB")
     return missed

@@ -222,3 +222,16 @@ def test_dask_speed_rejects_unknown_methods(capsys):
         main(["dask-speed", "--methods", "acil,sgd"])
     assert usage.value.code == 2
     assert "choose from acil, slam" in capsys.readouterr().err
+
+
+def test_speed_on_cuda_without_a_gpu_is_a_usage_error(tmp_path, caplog):
+    from benchmarks.speed import cuda_available
+
+    if cuda_available():
+        pytest.skip("torch sees a GPU here: --device cuda runs")
+    out = tmp_path / "out"
+    with caplog.at_level(logging.ERROR):
+        assert main(["speed", "--device", "cuda", "--out", str(out)]) == 2
+    assert "torch sees no GPU" in caplog.text and "--device cpu" in caplog.text
+    # Checked before any work: not even the output directory is made.
+    assert not out.exists()

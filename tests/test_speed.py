@@ -7,10 +7,16 @@ import pytest
 
 from benchmarks.speed import (
     CONTESTANTS,
+    DEVICE_CONTESTANTS,
     OURS_READY,
+    OURS_READY_F32,
     PUBLIC_F32,
     PUBLIC_F64,
     PublicRecursiveForm,
+    _device_run,
+    _square_gemm,
+    _Stream,
+    build_parser,
     gemm_rate,
     main,
     measure,
@@ -187,3 +193,44 @@ def test_docstring_examples_run():
     if not _has_torch():
         pytest.skip("the public form's example needs torch")
     assert doctest.testmod(benchmarks.speed, optionflags=doctest.NORMALIZE_WHITESPACE).failed == 0
+
+
+def test_device_stream_and_public_form_stay_on_the_device():
+    torch = pytest.importorskip("torch")
+    stream = _Stream(8, 4, 3, device="cpu")
+    for dtype in (torch.float64, torch.float32):
+        for X, Y in stream.tensors(dtype):
+            assert X.device == Y.device == torch.device("cpu") and X.dtype == Y.dtype == dtype
+        for X, y in stream.raw_tensors(dtype):
+            assert X.dtype == dtype and y.dtype == torch.int64 and X.device == y.device == torch.device("cpu")
+    step = DEVICE_CONTESTANTS[PUBLIC_F32][0](stream, 3)
+    for i in range(3):
+        step(i)
+    assert _square_gemm(16, np.random.default_rng(0), device="cpu")() > 0
+
+
+def _core_takes_tensors():
+    from sklearn.utils import get_tags
+
+    from sklearn_acil import AnalyticClassifier
+
+    return get_tags(AnalyticClassifier()).array_api_support
+
+
+def test_device_run_on_torch_cpu_reports_every_contestant(tmp_path):
+    """The ``--device cuda`` code path, on torch CPU tensors (no GPU here)."""
+    pytest.importorskip("torch")
+    if not _core_takes_tensors():
+        pytest.skip("AnalyticClassifier does not take array-API inputs yet (issue 15, deliverable 1)")
+    argv = ["--classes", "3", "--configs", "8x4,6x16", "--thread-counts", "1", "--rounds", "2", "--turn-rows", "8"]
+    args = build_parser().parse_args(argv + ["--gemm-size", "16", "--no-progress"])
+    assert _device_run(args, tmp_path, "cpu") == 0
+    payload = json.loads((tmp_path / "speed-cpu.json").read_text())
+    assert payload["config"]["device"] == "cpu" and payload["memory"] is None
+    assert payload["contestants"] == list(DEVICE_CONTESTANTS)
+    for row in payload["rows"]:
+        assert all(row[f"{name} rows/s"] > 0 for name in DEVICE_CONTESTANTS)
+        assert row[f"predict-ready float32 input / {PUBLIC_F32}"] == pytest.approx(
+            row[f"{OURS_READY_F32} rows/s"] / row[f"{PUBLIC_F32} rows/s"]
+        )
+    assert "on cpu: every input a torch tensor there" in (tmp_path / "speed-cpu.md").read_text()

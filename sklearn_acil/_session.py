@@ -21,7 +21,12 @@ from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils._set_output import _wrap_data_with_container
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from ._alignment import _moment_align, _namespace_and_device, _source_moments
+from ._alignment import (
+    _moment_align,
+    _namespace_and_device,
+    _population_variance,
+    _source_moments,
+)
 from ._utils import rollback_on_error
 
 __all__ = ["SessionAligner", "OnlineSession"]
@@ -39,7 +44,7 @@ def _merge_moments(count, mean, var, X):
     xp, _ = get_namespace(X)
     n_new = X.shape[0]
     new_mean = xp.mean(X, axis=0)
-    new_m2 = xp.var(X, axis=0) * n_new
+    new_m2 = _population_variance(X, new_mean, xp) * n_new
     if count == 0:
         return n_new, new_mean, new_m2 / n_new
     total = count + n_new
@@ -194,6 +199,9 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
     must use the same namespace and device (a ``ValueError`` says so otherwise).
     The statistics are float64 there too (float32 on a device without float64,
     such as Apple's MPS). numpy rows run the same numpy code, dispatch or not.
+    pickle and joblib keep the arrays where they are; scikit-learn's
+    ``sklearn.utils._array_api.move_estimator_to(aligner, numpy, "cpu")`` (the
+    move its error message suggests) gives the numpy aligner, for skops say.
     An :class:`OnlineSession` follows its aligner's namespace and device.
 
     Examples

@@ -19,7 +19,7 @@ from sklearn.base import clone
 from sklearn_acil import AnalyticDomainAdapter, MomentAligner, SessionAligner
 
 xps = pytest.importorskip("array_api_strict")
-from sklearn.utils._array_api import device, get_namespace, move_to  # noqa: E402
+from sklearn.utils._array_api import device, get_namespace, move_estimator_to, move_to  # noqa: E402
 
 RTOL = 1e-10
 # Rows per call of the 5-call training streams: a single row is a valid call.
@@ -237,3 +237,20 @@ def test_pickled_torch_aligner_continues_identically():
     X, y = torch.asarray(calls[1][0]), calls[1][1]
     assert torch.equal(adda.partial_fit_transform(X, y), copy.partial_fit_transform(X, y))
     assert torch.equal(adda.geometric_projection_, copy.geometric_projection_)
+
+
+@pytest.mark.parametrize("Estimator", [SessionAligner, MomentAligner, AnalyticDomainAdapter])
+def test_aligner_moved_to_numpy_streams_on_as_the_numpy_one(to_xp, Estimator):
+    calls = _stream()
+    params = {"mode": "causal"} if Estimator is SessionAligner else {"inference": "batch"}
+    numpy_aligner, xp_aligner = Estimator(**params), Estimator(**params)
+    for X, y in calls[:3]:
+        numpy_aligner.partial_fit(X, y)
+        xp_aligner.partial_fit(to_xp(X), y)
+    moved = move_estimator_to(xp_aligner, np, "cpu")
+    for X, y in calls[3:]:
+        expected = numpy_aligner.partial_fit_transform(X, y)
+        out = moved.partial_fit_transform(X, y)
+        assert type(out) is np.ndarray
+        assert _relative_error(out, expected) <= RTOL
+    assert _relative_error(moved.transform(calls[0][0]), numpy_aligner.transform(calls[0][0])) <= RTOL

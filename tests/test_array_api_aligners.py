@@ -254,3 +254,24 @@ def test_aligner_moved_to_numpy_streams_on_as_the_numpy_one(to_xp, Estimator):
         assert type(out) is np.ndarray
         assert _relative_error(out, expected) <= RTOL
     assert _relative_error(moved.transform(calls[0][0]), numpy_aligner.transform(calls[0][0])) <= RTOL
+
+
+@pytest.mark.parametrize("Aligner", [SessionAligner, MomentAligner])
+def test_pipeline_streams_array_api_rows_through_aligner_and_classifier(to_xp, Aligner):
+    from sklearn.utils import get_tags
+
+    from sklearn_acil import ACILClassifier, make_incremental_pipeline
+
+    if not get_tags(ACILClassifier()).array_api_support:
+        pytest.skip("ACILClassifier does not take array-API inputs yet (issue 15, deliverable 1)")
+    calls = _stream()
+    classes = np.arange(3 * len(calls))
+    numpy_pipe = make_incremental_pipeline(Aligner(), ACILClassifier())
+    xp_pipe = make_incremental_pipeline(Aligner(), ACILClassifier())
+    for X, y in calls:
+        numpy_pipe.partial_fit(X, y, classes=classes)
+        xp_pipe.partial_fit(to_xp(X), to_xp(y), classes=classes)
+    session = to_xp(_rows(50, seed=7))
+    scores = xp_pipe.decision_function(session)
+    _assert_same_place(scores, session)
+    assert _relative_error(scores, numpy_pipe.decision_function(_numpy(session))) <= RTOL

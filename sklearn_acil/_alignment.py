@@ -95,8 +95,10 @@ def _class_prototypes(X, y, xp=None):
 
     Returns the prototype matrix ``P`` of shape (n_labels, n_features), labels in
     sorted order. numpy sums the rows of all classes in one scatter-add; the array
-    API has none, so other namespaces average each class's rows in turn (as
-    scikit-learn's ``discriminant_analysis._class_means`` does).
+    API has none, so other namespaces sum them with one product by the one-hot
+    membership matrix (a loop over classes with boolean masks, as scikit-learn's
+    ``discriminant_analysis._class_means`` does, would wait on a GPU once per
+    class for the mask's size).
     """
     xp, device_ = _namespace_and_device(X, xp=xp)
     codes, n_labels = _label_codes(y, xp, device_)
@@ -105,7 +107,22 @@ def _class_prototypes(X, y, xp=None):
         sums = np.zeros((n_labels, X.shape[1]), dtype=X.dtype)
         np.add.at(sums, codes, X)
         return sums / counts[:, None]
-    return xp.stack([xp.mean(X[codes == label], axis=0) for label in range(n_labels)])
+    labels = xp.arange(n_labels, dtype=codes.dtype, device=device_)
+    membership = xp.astype(codes[:, None] == labels[None, :], X.dtype)
+    return (membership.T @ X) / xp.sum(membership, axis=0)[:, None]
+
+
+def _add_to_diagonal_of(matrix, value, xp):
+    """``matrix + value * I``: in place on numpy, with an identity elsewhere.
+
+    scikit-learn's ``_add_to_diagonal`` writes a non-numpy diagonal element by
+    element, one kernel launch each on a GPU; the identity costs one D x D array.
+    """
+    if _is_numpy_namespace(xp):
+        _add_to_diagonal(matrix, value, xp)
+        return matrix
+    _, device_ = _namespace_and_device(matrix, xp=xp)
+    return matrix + value * xp.eye(matrix.shape[0], dtype=matrix.dtype, device=device_)
 
 
 def _solve_positive_definite(matrix, rhs, xp):
@@ -133,12 +150,9 @@ def _geometric_projection(prototypes, alpha, reg, xp=None):
     xp, _ = get_namespace(prototypes, xp=xp)
     n_prototypes = prototypes.shape[0]
     centred = prototypes - xp.mean(prototypes, axis=0)
-    gram = centred @ centred.T
-    _add_to_diagonal(gram, n_prototypes * reg, xp)
+    gram = _add_to_diagonal_of(centred @ centred.T, n_prototypes * reg, xp)
     shrinkage = centred.T @ _solve_positive_definite(gram, centred, xp)
-    projection = alpha * shrinkage
-    _add_to_diagonal(projection, 1.0 - alpha, xp)
-    return projection
+    return _add_to_diagonal_of(alpha * shrinkage, 1.0 - alpha, xp)
 
 
 def _apply_projection(X, projection):

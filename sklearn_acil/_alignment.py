@@ -33,16 +33,32 @@ from ._utils import rollback_on_error
 __all__ = ["MomentAligner", "AnalyticDomainAdapter"]
 
 
-def _namespace_and_device(X, xp=None):
-    """``get_namespace_and_device`` for one array, at no cost when dispatch is off.
+# From numpy 2.1 on, the numpy module has every function of the standard these
+# modules use (astype, cumulative_sum, unique_inverse, asarray's copy=...), so
+# numpy arrays are computed on with numpy itself: exactly the numpy calls of the
+# numpy-only code, without scikit-learn's compatibility wrappers (some
+# microseconds each, which a frame-by-frame stream pays on every frame).
+_NUMPY_IS_AN_ARRAY_API = np.lib.NumpyVersion(np.__version__) >= "2.1.0"
 
-    scikit-learn's version first screens its arguments for data frames and
-    sparse matrices, some microseconds a call even on numpy; a frame-by-frame
-    stream pays it on every call. Without dispatch the namespace is numpy and
-    the device None, as scikit-learn's helper would say.
+
+def _namespace_and_device(X, xp=None):
+    """The array namespace and device of ``X``: numpy itself for a numpy array.
+
+    Other arrays go through :func:`sklearn.utils._array_api.get_namespace`
+    (numpy unless array API dispatch is on), then
+    :func:`~sklearn.utils._array_api.device`; scikit-learn's
+    ``get_namespace_and_device`` would first screen its arguments for data
+    frames and sparse matrices, which costs some microseconds on every call.
     """
+    if xp is None and _NUMPY_IS_AN_ARRAY_API and isinstance(X, np.ndarray):
+        return np, None
     xp, is_array_api = get_namespace(X, xp=xp)
     return xp, (device(X) if is_array_api else None)
+
+
+def _namespace(X, xp=None):
+    """The array namespace of ``X`` (see :func:`_namespace_and_device`)."""
+    return _namespace_and_device(X, xp=xp)[0]
 
 
 def _population_variance(X, mean, xp):
@@ -61,7 +77,7 @@ def _source_moments(X, eps, xp=None):
     ``mu_src = mean(X)``, ``sigma2_src = mean((X - mu_src)**2) + eps`` (ddof=0);
     ``eps`` is added here, once, as Eq. 1 writes it.
     """
-    xp, _ = get_namespace(X, xp=xp)
+    xp = _namespace(X, xp=xp)
     mean = xp.mean(X, axis=0)
     var = _population_variance(X, mean, xp) + eps
     return mean, var
@@ -74,7 +90,7 @@ def _moment_align(X, source_mean, source_var, reference_mean, reference_var, eps
     ``source_var`` already holds its ``eps`` (Eq. 1); ``reference_var`` is the raw
     task-1 population variance and gets its ``eps`` here, as Eq. 2 writes it.
     """
-    xp, _ = get_namespace(X, xp=xp)
+    xp = _namespace(X, xp=xp)
     scale = xp.sqrt(reference_var + eps) / xp.sqrt(source_var)
     return (X - source_mean) * scale + reference_mean
 
@@ -85,9 +101,10 @@ def _label_codes(y, xp, target_device):
     The labels stay in their own namespace to be sorted (they may be strings,
     which only numpy holds); only the integer codes move to the rows' namespace.
     """
-    y_xp, _ = get_namespace(y)
-    labels, codes = y_xp.unique_inverse(y)
-    return move_to(codes, xp=xp, device=target_device), labels.shape[0]
+    labels, codes = _namespace(y).unique_inverse(y)
+    if not (isinstance(codes, np.ndarray) and _is_numpy_namespace(xp)):
+        codes = move_to(codes, xp=xp, device=target_device)
+    return codes, labels.shape[0]
 
 
 def _class_prototypes(X, y, xp=None):
@@ -147,7 +164,7 @@ def _geometric_projection(prototypes, alpha, reg, xp=None):
     push-through identity ``A^T A (A^T A + C reg I)^{-1} = A^T (A A^T + C reg I)^{-1} A``:
     one C x C positive-definite solve instead of a D x D one, same matrix.
     """
-    xp, _ = get_namespace(prototypes, xp=xp)
+    xp = _namespace(prototypes, xp=xp)
     n_prototypes = prototypes.shape[0]
     centred = prototypes - xp.mean(prototypes, axis=0)
     gram = _add_to_diagonal_of(centred @ centred.T, n_prototypes * reg, xp)
@@ -420,7 +437,7 @@ class MomentAligner(_SessionAlignerMixin):
         self.inference = inference
 
     def _learn_first_call(self, X, y):
-        xp, _ = get_namespace(X)
+        xp = _namespace(X)
         mean = xp.mean(X, axis=0)
         fitted = {"reference_mean_": mean, "reference_var_": _population_variance(X, mean, xp)}
         return X, fitted

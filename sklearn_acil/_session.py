@@ -12,17 +12,14 @@ the reference moments live in the input's namespace and on its device.
 from numbers import Integral, Real
 
 from sklearn.base import BaseEstimator, OneToOneFeatureMixin, TransformerMixin, _fit_context
-from sklearn.utils._array_api import (
-    _max_precision_float_dtype,
-    check_same_namespace,
-    get_namespace,
-)
+from sklearn.utils._array_api import _max_precision_float_dtype, check_same_namespace
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils._set_output import _wrap_data_with_container
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ._alignment import (
     _moment_align,
+    _namespace,
     _namespace_and_device,
     _population_variance,
     _source_moments,
@@ -41,7 +38,7 @@ def _merge_moments(count, mean, var, X):
     the population variance (ddof=0) is ``M2 / n``. Exact for any split of the
     rows into calls, without keeping any row. ``count == 0`` means nothing seen.
     """
-    xp, _ = get_namespace(X)
+    xp = _namespace(X)
     n_new = X.shape[0]
     new_mean = xp.mean(X, axis=0)
     new_m2 = _population_variance(X, new_mean, xp) * n_new

@@ -976,7 +976,11 @@ def main(argv=None):
 
 
 def _cuda_run_problem(args):
-    """Why ``--device cuda`` cannot run here, or None; checked before any work."""
+    """Why ``--device cuda`` cannot run here, or None; checked before any work.
+
+    When it can run and scipy is not imported yet, sets ``SCIPY_ARRAY_API=1``,
+    which scikit-learn's array API dispatch requires.
+    """
     if args.thread_sweep:
         return "--thread-sweep times numpy's BLAS threads; it does not run with --device cuda."
     if not args.configs:

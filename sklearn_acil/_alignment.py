@@ -41,7 +41,7 @@ __all__ = ["MomentAligner", "AnalyticDomainAdapter"]
 _NUMPY_IS_AN_ARRAY_API = np.lib.NumpyVersion(np.__version__) >= "2.1.0"
 
 
-def _namespace_and_device(X, xp=None):
+def _namespace_and_device(X):
     """The array namespace and device of ``X``: numpy itself for a numpy array.
 
     Other arrays go through :func:`sklearn.utils._array_api.get_namespace`
@@ -49,16 +49,18 @@ def _namespace_and_device(X, xp=None):
     :func:`~sklearn.utils._array_api.device`; scikit-learn's
     ``get_namespace_and_device`` would first screen its arguments for data
     frames and sparse matrices, which costs some microseconds on every call.
+    The look-up itself costs about 15 us on a torch tensor, so the public
+    methods make it once and pass ``xp`` and ``device_`` to the functions below.
     """
-    if xp is None and _NUMPY_IS_AN_ARRAY_API and isinstance(X, np.ndarray):
+    if _NUMPY_IS_AN_ARRAY_API and isinstance(X, np.ndarray):
         return np, None
-    xp, is_array_api = get_namespace(X, xp=xp)
+    xp, is_array_api = get_namespace(X)
     return xp, (device(X) if is_array_api else None)
 
 
 def _namespace(X, xp=None):
-    """The array namespace of ``X`` (see :func:`_namespace_and_device`)."""
-    return _namespace_and_device(X, xp=xp)[0]
+    """``xp`` if given, else the array namespace of ``X`` (see :func:`_namespace_and_device`)."""
+    return _namespace_and_device(X)[0] if xp is None else xp
 
 
 def _population_variance(X, mean, xp):
@@ -107,7 +109,7 @@ def _label_codes(y, xp, target_device):
     return codes, labels.shape[0]
 
 
-def _class_prototypes(X, y, xp=None):
+def _class_prototypes(X, y, xp=None, device_=None):
     """Class centroids of the rows, one row per label present (Eq. 3).
 
     Returns the prototype matrix ``P`` of shape (n_labels, n_features), labels in
@@ -117,7 +119,8 @@ def _class_prototypes(X, y, xp=None):
     ``discriminant_analysis._class_means`` does, would wait on a GPU once per
     class for the mask's size).
     """
-    xp, device_ = _namespace_and_device(X, xp=xp)
+    if xp is None:
+        xp, device_ = _namespace_and_device(X)
     codes, n_labels = _label_codes(y, xp, device_)
     if _is_numpy_namespace(xp):
         counts = np.bincount(codes, minlength=n_labels)
@@ -129,7 +132,7 @@ def _class_prototypes(X, y, xp=None):
     return (membership.T @ X) / xp.sum(membership, axis=0)[:, None]
 
 
-def _add_to_diagonal_of(matrix, value, xp):
+def _add_to_diagonal_of(matrix, value, xp, device_):
     """``matrix + value * I``: in place on numpy, with an identity elsewhere.
 
     scikit-learn's ``_add_to_diagonal`` writes a non-numpy diagonal element by
@@ -138,7 +141,6 @@ def _add_to_diagonal_of(matrix, value, xp):
     if _is_numpy_namespace(xp):
         _add_to_diagonal(matrix, value, xp)
         return matrix
-    _, device_ = _namespace_and_device(matrix, xp=xp)
     return matrix + value * xp.eye(matrix.shape[0], dtype=matrix.dtype, device=device_)
 
 
@@ -153,7 +155,7 @@ def _solve_positive_definite(matrix, rhs, xp):
     return xp.linalg.solve(matrix, rhs)
 
 
-def _geometric_projection(prototypes, alpha, reg, xp=None):
+def _geometric_projection(prototypes, alpha, reg, xp=None, device_=None):
     """Closed-form geometric projection ``P_geom`` from class prototypes (Eq. 4-5).
 
     With centred prototypes ``A = P - mean(P)`` (C x D) and
@@ -164,12 +166,13 @@ def _geometric_projection(prototypes, alpha, reg, xp=None):
     push-through identity ``A^T A (A^T A + C reg I)^{-1} = A^T (A A^T + C reg I)^{-1} A``:
     one C x C positive-definite solve instead of a D x D one, same matrix.
     """
-    xp = _namespace(prototypes, xp=xp)
+    if xp is None:
+        xp, device_ = _namespace_and_device(prototypes)
     n_prototypes = prototypes.shape[0]
     centred = prototypes - xp.mean(prototypes, axis=0)
-    gram = _add_to_diagonal_of(centred @ centred.T, n_prototypes * reg, xp)
+    gram = _add_to_diagonal_of(centred @ centred.T, n_prototypes * reg, xp, device_)
     shrinkage = centred.T @ _solve_positive_definite(gram, centred, xp)
-    return _add_to_diagonal_of(alpha * shrinkage, 1.0 - alpha, xp)
+    return _add_to_diagonal_of(alpha * shrinkage, 1.0 - alpha, xp, device_)
 
 
 def _apply_projection(X, projection):
@@ -446,9 +449,10 @@ class MomentAligner(_SessionAlignerMixin):
         return self._align_batch(X), {}
 
     def _align_batch(self, X):
-        source_mean, source_var = _source_moments(X, self.eps)
+        xp = _namespace(X)
+        source_mean, source_var = _source_moments(X, self.eps, xp=xp)
         return _moment_align(
-            X, source_mean, source_var, self.reference_mean_, self.reference_var_, self.eps
+            X, source_mean, source_var, self.reference_mean_, self.reference_var_, self.eps, xp=xp
         )
 
     def __sklearn_tags__(self):
@@ -557,12 +561,13 @@ class AnalyticDomainAdapter(MomentAligner):
         return aligned, fitted
 
     def _learn_later_call(self, X, y):
-        source_mean, source_var = _source_moments(X, self.eps)
+        xp, device_ = _namespace_and_device(X)
+        source_mean, source_var = _source_moments(X, self.eps, xp=xp)
         x_vda = _moment_align(
-            X, source_mean, source_var, self.reference_mean_, self.reference_var_, self.eps
+            X, source_mean, source_var, self.reference_mean_, self.reference_var_, self.eps, xp=xp
         )
         projection = _geometric_projection(
-            _class_prototypes(x_vda, y), self.alpha, self.reg
+            _class_prototypes(x_vda, y, xp, device_), self.alpha, self.reg, xp, device_
         )
         return _apply_projection(x_vda, projection), {"geometric_projection_": projection}
 

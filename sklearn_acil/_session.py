@@ -29,7 +29,7 @@ from ._utils import rollback_on_error
 __all__ = ["SessionAligner", "OnlineSession"]
 
 
-def _merge_moments(count, mean, var, X):
+def _merge_moments(count, mean, var, X, xp=None):
     """Moments of the rows seen so far merged with those of ``X`` (Chan et al.).
 
     With ``n_a, mu_a, M2_a = n_a var_a`` for the rows seen and ``n_b, mu_b, M2_b``
@@ -38,7 +38,7 @@ def _merge_moments(count, mean, var, X):
     the population variance (ddof=0) is ``M2 / n``. Exact for any split of the
     rows into calls, without keeping any row. ``count == 0`` means nothing seen.
     """
-    xp = _namespace(X)
+    xp = _namespace(X, xp=xp)
     n_new = X.shape[0]
     new_mean = xp.mean(X, axis=0)
     new_m2 = _population_variance(X, new_mean, xp) * n_new
@@ -51,7 +51,7 @@ def _merge_moments(count, mean, var, X):
     return total, merged_mean, merged_m2 / total
 
 
-def _running_moments(X, count=0, mean=None, m2=None):
+def _running_moments(X, count=0, mean=None, m2=None, xp=None, device_=None):
     """Cumulative mean and population variance after each row of ``X``.
 
     Row ``i`` of the outputs holds the moments of the ``count`` rows seen before
@@ -64,7 +64,8 @@ def _running_moments(X, count=0, mean=None, m2=None):
     Returns ``means`` and ``variances`` (n_rows, n_features) and the state after
     the last row: ``(count, mean, m2)``.
     """
-    xp, device_ = _namespace_and_device(X)
+    if xp is None:
+        xp, device_ = _namespace_and_device(X)
     n_rows = X.shape[0]
     local_counts = xp.arange(1, n_rows + 1, dtype=X.dtype, device=device_)[:, None]
     pivot = xp.mean(X, axis=0)
@@ -87,7 +88,9 @@ def _running_moments(X, count=0, mean=None, m2=None):
     return means, m2s / counts, (count + n_rows, last_mean, last_m2)
 
 
-def _causal_align(X, reference_mean, reference_var, eps, warm_up, state=(0, None, None)):
+def _causal_align(
+    X, reference_mean, reference_var, eps, warm_up, state=(0, None, None), xp=None, device_=None
+):
     """Align each row with the moments of the session's rows up to it (Eq. 1-2 form).
 
     Row ``i`` (``i`` counted from the start of the session, including the
@@ -97,8 +100,10 @@ def _causal_align(X, reference_mean, reference_var, eps, warm_up, state=(0, None
     ``warm_up`` rows (one row has variance 0). Returns the rows and the state
     after them.
     """
-    means, variances, new_state = _running_moments(X, *state)
-    aligned = _moment_align(X, means, variances + eps, reference_mean, reference_var, eps)
+    if xp is None:
+        xp, device_ = _namespace_and_device(X)
+    means, variances, new_state = _running_moments(X, *state, xp=xp, device_=device_)
+    aligned = _moment_align(X, means, variances + eps, reference_mean, reference_var, eps, xp=xp)
     # Row i of the chunk is row state[0] + i of the session: the warming rows
     # are a prefix of the chunk.
     n_warming = min(X.shape[0], max(0, warm_up - 1 - state[0]))
@@ -249,9 +254,9 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
             X = validate_data(self, X, reset=first_call, dtype=[xp.float64, xp.float32])
             X_float = xp.astype(X, _max_precision_float_dtype(xp, device_), copy=False)
             if first_call:
-                moments = _merge_moments(0, None, None, X_float)
+                moments = _merge_moments(0, None, None, X_float, xp=xp)
             else:
-                moments = _merge_moments(self.n_samples_seen_, self.mean_, self.var_, X_float)
+                moments = _merge_moments(self.n_samples_seen_, self.mean_, self.var_, X_float, xp=xp)
         self.n_samples_seen_, self.mean_, self.var_ = moments
         return X, xp
 
@@ -353,12 +358,14 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
         X = validate_data(self, X, reset=False, dtype=[xp.float64, xp.float32])
         X_float = xp.astype(X, _max_precision_float_dtype(xp, device_), copy=False)
         if self.mode == "session":
-            source_mean, source_var = _source_moments(X_float, self.eps)
+            source_mean, source_var = _source_moments(X_float, self.eps, xp=xp)
             aligned = _moment_align(
-                X_float, source_mean, source_var, self.mean_, self.var_, self.eps
+                X_float, source_mean, source_var, self.mean_, self.var_, self.eps, xp=xp
             )
         else:
-            aligned, _ = _causal_align(X_float, self.mean_, self.var_, self.eps, self.warm_up)
+            aligned, _ = _causal_align(
+                X_float, self.mean_, self.var_, self.eps, self.warm_up, xp=xp, device_=device_
+            )
         return xp.astype(aligned, X.dtype, copy=False)
 
     def new_session(self):
@@ -483,6 +490,8 @@ class OnlineSession:
             eps,
             warm_up,
             self._state,
+            xp=xp,
+            device_=device_,
         )
         return _wrap_data_with_container(
             "transform", xp.astype(aligned, X.dtype, copy=False), frames, self.aligner

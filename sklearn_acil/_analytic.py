@@ -4,9 +4,9 @@ import inspect
 from numbers import Integral, Real
 
 import numpy as np
-from scipy.special import log_softmax, softmax
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context, clone
 from sklearn.metrics import accuracy_score
+from sklearn.utils._array_api import check_same_namespace
 from sklearn.utils._param_validation import HasMethods, Interval, StrOptions
 from sklearn.utils.validation import (
     _check_sample_weight,
@@ -16,6 +16,7 @@ from sklearn.utils.validation import (
 )
 
 from . import _state
+from ._array_api import device, log_softmax, namespace, softmax, state_dtype, to_namespace, to_numpy
 from ._call_statistics import (
     CallModel,
     absorb,
@@ -317,17 +318,13 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         # call leaves it untouched (validate_data may set n_features_in_ on a
         # first call: rollback_on_error restores that).
         with rollback_on_error(self):
-            X, y = validate_data(self, X, y, reset=reset, dtype=[np.float64, np.float32])
-            check_call_targets(y)
-            sample_weight = _check_sample_weight(
-                sample_weight, X, dtype=np.float64, ensure_non_negative=True
-            )
-            X = X.astype(np.float64, copy=False)
+            X, y, sample_weight = self._validated_call(X, y, sample_weight, reset)
             # reg acts at solve time: a stream goes on from the state it gives.
             previous = None if reset else self._snapshot.with_reg(self.reg)
             classes_ = grow_label_set(None if reset else previous.classes, classes, y)
             if reset:
-                projection = None if self.projection is None else clone(self.projection).fit(X)
+                # A projection is a scikit-learn transformer: fitted on a host copy.
+                projection = None if self.projection is None else clone(self.projection).fit(to_numpy(X))
                 student = student_rows(projection, X)
                 centers = self._first_partition(student, sample_weight)
                 previous = AnalyticState.initial(classes_, projection, centers, self.reg, self.solver)
@@ -340,11 +337,35 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
             self._snapshot = absorb(previous, model, call, positions, self.solver)
         return self
 
+    def _validated_call(self, X, y, sample_weight, reset):
+        """A call's validated rows (float64), host labels and row weights.
+
+        Rows of an array API namespace (with dispatch on) stay in it and on their
+        device; labels are label-set bookkeeping and go to the host.
+        """
+        xp = namespace(X)
+        X, y = validate_data(self, X, to_numpy(y), reset=reset, dtype=[xp.float64, xp.float32])
+        if not reset:
+            _check_state_namespace(self, self._snapshot, X, "partial_fit")
+        check_call_targets(y)
+        sample_weight = _check_sample_weight(
+            sample_weight, X, dtype=xp.float64, ensure_non_negative=True
+        )
+        return _as_state_dtype(X, xp), y, sample_weight
+
     def _first_partition(self, student, sample_weight):
-        """The frozen partition: the user's, or K-Means on the first call's student rows."""
+        """The frozen partition: the user's, or K-Means on the first call's student rows.
+
+        K-Means runs on a host copy of rows of another namespace; the centers are
+        then moved to the rows' namespace and device.
+        """
         if self.partition is not None:
-            return given_partition(self.partition, self.n_components, student.shape[1])
-        return fit_partition(student, self.n_components, sample_weight, self.random_state)
+            centers = given_partition(self.partition, self.n_components, student.shape[1])
+        else:
+            centers = fit_partition(
+                to_numpy(student), self.n_components, to_numpy(sample_weight), self.random_state
+            )
+        return to_namespace(centers, namespace(student), device(student))
 
     def __sklearn_is_fitted__(self):
         return "_snapshot" in self.__dict__
@@ -384,19 +405,24 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
                 f"This {type(self).__name__} is not fitted yet: it has no learned state."
             ) from None
 
-    def _logits(self, X):
+    def _logits(self, X, method):
         """The snapshot read for this prediction, and the rows' logits from it."""
         check_is_fitted(self)
         snapshot = self._snapshot
-        X = validate_data(self, X, reset=False, dtype=[np.float64, np.float32])
-        student = student_rows(snapshot.projection, X.astype(np.float64, copy=False))
-        gamma = component_responsibilities(student, snapshot.centers, self.T_base, self.delta)
+        student, gamma = self._student_and_responsibilities(snapshot, X, method)
         return snapshot, snapshot.logits(student, gamma, self.kappa, self.reg)
 
-    def _student_and_responsibilities(self, snapshot, X):
-        X = validate_data(self, X, reset=False, dtype=[np.float64, np.float32])
-        student = student_rows(snapshot.projection, X.astype(np.float64, copy=False))
+    def _student_and_responsibilities(self, snapshot, X, method):
+        xp = namespace(X)
+        X = validate_data(self, X, reset=False, dtype=[xp.float64, xp.float32])
+        _check_state_namespace(self, snapshot, X, method)
+        student = student_rows(snapshot.projection, _as_state_dtype(X, xp))
         return student, component_responsibilities(student, snapshot.centers, self.T_base, self.delta)
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.array_api_support = True
+        return tags
 
     def decision_function(self, X):
         """Cosine logits over the label set (Eq. 17), 0 for classes not learned.
@@ -413,9 +439,9 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
             expects; if only one of the two classes is learned, +inf or -inf
             toward it.
         """
-        snapshot, logits = self._logits(X)
+        snapshot, logits = self._logits(X, "decision_function")
         if len(snapshot.classes) == 2:
-            masked = np.where(snapshot.learned_mask, logits, -np.inf)
+            masked = _learned_or(logits, snapshot.learned_mask, -np.inf)
             with np.errstate(invalid="ignore"):
                 return masked[:, 1] - masked[:, 0]
         return logits
@@ -431,11 +457,12 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         Returns
         -------
         y_pred : ndarray of shape (n_samples,)
-            Predicted labels (never a class that is not learned).
+            Predicted labels (never a class that is not learned). For rows of an
+            array API namespace, an array of that namespace on their device when
+            the labels are numbers; other labels (strings) as a numpy array.
         """
-        snapshot, logits = self._logits(X)
-        logits[:, ~snapshot.learned_mask] = -np.inf
-        return snapshot.classes[np.argmax(logits, axis=1)]
+        snapshot, logits = self._logits(X, "predict")
+        return _labels_at(snapshot.classes, _learned_argmax(logits, snapshot.learned_mask))
 
     def predict_proba(self, X):
         """Softmax of the logits over learned classes; 0 for the others.
@@ -450,10 +477,13 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         proba : ndarray of shape (n_samples, n_classes)
             Class probabilities in the order of ``classes_``.
         """
-        snapshot, logits = self._logits(X)
+        snapshot, logits = self._logits(X, "predict_proba")
         learned = snapshot.learned_mask
+        xp = namespace(logits)
+        if xp is not np:
+            return softmax(_learned_or(logits, learned, -np.inf), xp)
         proba = np.zeros_like(logits)
-        proba[:, learned] = softmax(logits[:, learned], axis=1)
+        proba[:, learned] = softmax(logits[:, learned], np)
         return proba
 
     def predict_log_proba(self, X):
@@ -469,10 +499,13 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         log_proba : ndarray of shape (n_samples, n_classes)
             Log-probabilities in the order of ``classes_``.
         """
-        snapshot, logits = self._logits(X)
+        snapshot, logits = self._logits(X, "predict_log_proba")
         learned = snapshot.learned_mask
+        xp = namespace(logits)
+        if xp is not np:
+            return log_softmax(_learned_or(logits, learned, -np.inf), xp)
         log_proba = np.full_like(logits, -np.inf)
-        log_proba[:, learned] = log_softmax(logits[:, learned], axis=1)
+        log_proba[:, learned] = log_softmax(logits[:, learned], np)
         return log_proba
 
     def unlearn(self, X, y, sample_weight=None):
@@ -546,13 +579,9 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         True
         """
         check_is_fitted(self)
+        _check_numpy_state(self, "unlearn")
         with rollback_on_error(self):
-            X, y = validate_data(self, X, y, reset=False, dtype=[np.float64, np.float32])
-            check_call_targets(y)
-            sample_weight = _check_sample_weight(
-                sample_weight, X, dtype=np.float64, ensure_non_negative=True
-            )
-            X = X.astype(np.float64, copy=False)
+            X, y, sample_weight = self._validated_call(X, y, sample_weight, reset=False)
             previous = self._snapshot.with_reg(self.reg)
             check_labels_learned(previous, np.unique(y))
             model = CallModel.for_call(self, previous.classes, previous.projection, previous.centers)
@@ -597,7 +626,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         """
         check_is_fitted(self)
         snapshot = self._snapshot
-        student, gamma = self._student_and_responsibilities(snapshot, X)
+        student, gamma = self._student_and_responsibilities(snapshot, X, "novelty_score")
         return snapshot.predictive_variance(student, gamma, self.reg)
 
     def select_reg(self, X_val, y_val, regs=None, sample_weight=None):
@@ -647,14 +676,14 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
                 f"regs must be a non-empty 1-D array of positive numbers, got {regs!r}."
             )
         snapshot = self._snapshot
-        student, gamma = self._student_and_responsibilities(snapshot, X_val)
+        student, gamma = self._student_and_responsibilities(snapshot, X_val, "select_reg")
+        y_val, sample_weight = to_numpy(y_val), to_numpy(sample_weight)
         check_call_targets(y_val)
         learned = snapshot.learned_mask
         scores = []
         for logit_weights in snapshot.reg_path(regs):
             logits = snapshot.logits(student, gamma, self.kappa, logit_weights=logit_weights)
-            logits[:, ~learned] = -np.inf
-            y_pred = snapshot.classes[np.argmax(logits, axis=1)]
+            y_pred = snapshot.classes[to_numpy(_learned_argmax(logits, learned))]
             scores.append(accuracy_score(y_val, y_pred, sample_weight=sample_weight))
         scores = np.asarray(scores)
         self.set_params(reg=float(regs[np.argmax(scores)]))
@@ -689,6 +718,72 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         return self
 
 
+def _as_state_dtype(X, xp):
+    """Validated rows as float64, the state's dtype (SPEC §2), in their namespace."""
+    if xp is np:
+        return X.astype(np.float64, copy=False)
+    return xp.astype(X, state_dtype(xp, device(X)), copy=False)
+
+
+def _check_state_namespace(est, snapshot, X, method):
+    """Raise ValueError unless ``X`` is in the namespace and on the device of the state.
+
+    scikit-learn's ``check_same_namespace`` when dispatch is on; with dispatch off
+    rows are numpy, which a state on another namespace cannot take either.
+    """
+    check_same_namespace(X, est, attribute="partition_centers_", method=method)
+    if namespace(X) is np and not isinstance(snapshot.centers, np.ndarray):
+        raise ValueError(
+            f"Inputs passed to {type(est).__name__}.{method}() must use the same namespace "
+            f"and the same device as those passed to fit(): the state is in "
+            f"{namespace(snapshot.centers).__name__} on {device(snapshot.centers)}, the "
+            "input is numpy. Turn on sklearn.set_config(array_api_dispatch=True) and pass "
+            "arrays of that namespace."
+        )
+
+
+def _check_numpy_state(est, method):
+    """Raise ValueError if the state is not numpy: ``method`` is numpy-only."""
+    centers = est._snapshot.centers
+    if not isinstance(centers, np.ndarray):
+        raise ValueError(
+            f"{type(est).__name__}.{method}() works on a numpy state only; this estimator "
+            f"learned {namespace(centers).__name__} arrays on {device(centers)}. Learn the "
+            "stream from numpy arrays to use it."
+        )
+
+
+def _learned_or(logits, learned_mask, fill):
+    """``logits`` where the class is learned, ``fill`` elsewhere (a new array)."""
+    xp = namespace(logits)
+    if xp is np:
+        return np.where(learned_mask, logits, fill)
+    # A copy: the snapshot's mask is read-only, which torch warns about.
+    return xp.where(xp.asarray(learned_mask.copy(), device=device(logits)), logits, fill)
+
+
+def _learned_argmax(logits, learned_mask):
+    """Per row, the column of the largest logit among learned classes."""
+    xp = namespace(logits)
+    if xp is np:
+        logits[:, ~learned_mask] = -np.inf
+        return np.argmax(logits, axis=1)
+    return xp.argmax(_learned_or(logits, learned_mask, -np.inf), axis=1)
+
+
+def _labels_at(classes, indices):
+    """``classes[indices]``: in the namespace of ``indices`` when the labels are numbers.
+
+    The array API has no string dtype: other labels come back as a host numpy array.
+    """
+    xp = namespace(indices)
+    if xp is np:
+        return classes[indices]
+    if classes.dtype.kind not in "biuf":
+        return classes[to_numpy(indices)]
+    return xp.take(xp.asarray(classes.copy(), device=device(indices)), indices, axis=0)
+
+
 def _check_mergeable(first, second):
     """Raise ValueError unless two fitted estimators describe the same model family."""
     if type(first) is not type(second):
@@ -713,6 +808,13 @@ def _check_mergeable(first, second):
     if not _same_fitted_projection(first.projection_, second.projection_):
         raise ValueError("Cannot merge estimators with different fitted projections.")
     centers_a, centers_b = first.partition_centers_, second.partition_centers_
+    namespace_a, namespace_b = namespace(centers_a), namespace(centers_b)
+    if namespace_a is not namespace_b or device(centers_a) != device(centers_b):
+        raise ValueError(
+            f"Cannot merge an estimator whose state is in {namespace_b.__name__} on "
+            f"{device(centers_b)} into one in {namespace_a.__name__} on {device(centers_a)}."
+        )
+    centers_a, centers_b = to_numpy(centers_a), to_numpy(centers_b)
     # A single component gives every row responsibility 1, whatever its center.
     single = len(centers_a) == 1 and len(centers_b) == 1
     if not single and (

@@ -38,6 +38,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from . import _posterior, _rls
+from ._array_api import namespace, to_namespace, to_numpy
+from ._array_api import device as _device
 from ._mixture import partition_temperature, responsibilities
 from ._state import AnalyticState, appended_record, call_records
 from ._targets import (
@@ -54,15 +56,24 @@ from ._teacher import TEACHER_REG, solve_teacher, teacher_statistics
 
 
 def student_rows(projection, X):
-    """The rows R and Q learn from: projected if asked, then L2-normalized (Eq. 15)."""
+    """The rows R and Q learn from: projected if asked, then L2-normalized (Eq. 15).
+
+    The projection (a scikit-learn transformer fitted on numpy rows) runs on a
+    host copy of rows of another namespace; its output goes back to their device.
+    """
     if projection is not None:
-        X = np.asarray(projection.transform(X), dtype=np.float64)
+        xp = namespace(X)
+        if xp is np:
+            X = np.asarray(projection.transform(X), dtype=np.float64)
+        else:
+            projected = np.asarray(projection.transform(to_numpy(X)), dtype=np.float64)
+            X = to_namespace(projected, xp, _device(X))
     return l2_rows(X)
 
 
 def component_responsibilities(student, centers, T_base, delta):
     """``gamma_k(x)`` of the frozen partition at ``T_current = T_base (N + delta)``."""
-    temperature = partition_temperature(T_base, delta, len(centers))
+    temperature = partition_temperature(T_base, delta, centers.shape[0])
     return responsibilities(student, centers, temperature)
 
 
@@ -168,7 +179,7 @@ class LogitMoments:
 
     def std(self):
         """Population (ddof=0) standard deviation, with the weights."""
-        return np.sqrt(self.squares / self.weight)
+        return namespace(self.squares).sqrt(self.squares / self.weight)
 
 
 @dataclass(frozen=True)
@@ -209,15 +220,16 @@ class CallTeacher:
 
 def teacher_sums(teacher, teacher_rows, y_indices, sample_weight):
     """A block's share of the teacher's sums (Eq. 7), rows L2-normalized."""
-    local = onehot_targets(teacher.local_indices(y_indices), len(teacher.positions))
+    local = onehot_targets(teacher.local_indices(y_indices), len(teacher.positions), like=teacher_rows)
     return TeacherSums(*teacher_statistics(teacher_rows, local, sample_weight))
 
 
 def logit_moments(scaled_logits, sample_weight):
     """A block's :class:`LogitMoments` of the teacher's scaled logits."""
-    weight = float(sample_weight.sum())
+    xp = namespace(sample_weight)
+    weight = float(xp.sum(sample_weight))
     if weight == 0:
-        zeros = np.zeros(scaled_logits.shape[1])
+        zeros = xp.zeros(scaled_logits.shape[1], dtype=xp.float64, device=_device(scaled_logits))
         return LogitMoments(0.0, zeros, zeros)
     mean = sample_weight @ scaled_logits / weight
     return LogitMoments(weight, mean, sample_weight @ (scaled_logits - mean) ** 2)
@@ -225,14 +237,15 @@ def logit_moments(scaled_logits, sample_weight):
 
 # --- pass 3: the component sums --------------------------------------------------
 
-def call_targets(model, teacher, y_indices, scaled_logits=None):
+def call_targets(model, teacher, y_indices, scaled_logits=None, like=None):
     """Targets ``Y`` (B x C) of a block: one-hot, or the solved teacher's (Eq. 9-11).
 
     ``scaled_logits`` are the teacher's on the block (None for one-hot targets).
-    One-hot targets are a sparse array: ``X^T Y`` then costs B d flops, not 2 B d C.
+    One-hot targets are a sparse array: ``X^T Y`` then costs B d flops, not 2 B d C;
+    dense in the namespace of ``like`` (the block's rows) if it is not numpy.
     """
     if teacher is None:
-        return onehot_targets(y_indices, len(model.classes), as_sparse=True)
+        return onehot_targets(y_indices, len(model.classes), as_sparse=True, like=like)
     return teacher.targets(scaled_logits, len(model.classes))
 
 
@@ -318,20 +331,27 @@ def component_rows(model, student, targets, y_indices, sample_weight):
     """The block's weighted rows per component, with the frozen partition's ``gamma_k``."""
     gamma = model.responsibilities(student)
     n_classes = len(model.classes)
+    xp = namespace(student)
     rows, weighted_targets = [], []
-    class_mass = np.empty((gamma.shape[1], n_classes))
+    class_mass = np.empty((gamma.shape[1], n_classes)) if xp is np else []
     for k in range(gamma.shape[1]):
         row_weight = sample_weight * gamma[:, k]
         rows_k, targets_k = _rls.weighted_rows(student, targets, row_weight)
         rows.append(rows_k)
         weighted_targets.append(targets_k)
-        class_mass[k] = np.bincount(y_indices, weights=row_weight, minlength=n_classes)
+        if xp is np:
+            class_mass[k] = np.bincount(y_indices, weights=row_weight, minlength=n_classes)
+        else:
+            class_mass.append(row_weight)
+    if xp is not np:
+        # No bincount in the standard: each expert's row weights times the one-hot.
+        class_mass = xp.stack(class_mass) @ onehot_targets(y_indices, n_classes, like=student)
     return ComponentRows(
         tuple(rows),
         tuple(weighted_targets),
         class_mass,
         sample_weight @ student,
-        float(sample_weight.sum()),
+        float(xp.sum(sample_weight)),
     )
 
 
@@ -351,13 +371,16 @@ def in_memory_call(model, X, student, y_indices, sample_weight):
         if model.unscented_alpha is not None:
             moments = logit_moments(scaled, sample_weight)
             teacher = teacher.with_spread(moments, model.unscented_alpha)
-    targets = call_targets(model, teacher, y_indices, scaled)
+    targets = call_targets(model, teacher, y_indices, scaled, like=student)
     return component_rows(model, student, targets, y_indices, sample_weight)
 
 
 def learned_positions(y_indices, sample_weight):
-    """The call's classes that it learns: those with rows of positive weight."""
-    return np.unique(y_indices[sample_weight > 0])
+    """The call's classes that it learns: those with rows of positive weight.
+
+    ``y_indices`` is a host array; ``sample_weight`` may be on a device.
+    """
+    return np.unique(y_indices[to_numpy(sample_weight) > 0])
 
 
 def absorb(previous, model, call, positions, solver):
@@ -388,11 +411,12 @@ def absorb(previous, model, call, positions, solver):
 
 
 def _fingerprint(model, call):
-    # Only the call's classes weigh in the label sums: code just those.
-    class_weights = call.class_mass.sum(axis=0)
+    # Only the call's classes weigh in the label sums: code just those. Fingerprints
+    # are host bookkeeping (a few floats a call), whatever the state's device.
+    class_weights = to_numpy(namespace(call.class_mass).sum(call.class_mass, axis=0))
     present = np.flatnonzero(class_weights)
     return _posterior.call_fingerprint(
-        call.row_sum, class_weights[present], _posterior.label_codes(model.classes[present])
+        to_numpy(call.row_sum), class_weights[present], _posterior.label_codes(model.classes[present])
     )
 
 

@@ -26,6 +26,8 @@ import zlib
 import numpy as np
 from scipy import linalg
 
+from ._array_api import add_to_diagonal, cho_factor, cho_solve, namespace, solve_triangular
+
 # The Gram part R - reg I may come out of a downdate slightly indefinite by
 # rounding: tolerate eigenvalues down to -(this * reg + its share of the removed trace).
 _GRAM_RTOL = 1e-6
@@ -242,6 +244,12 @@ def predictive_variance(rows, factor=None, inverse=None):
     by a triangular solve), or from ``inverse`` = K (n d^2 flops). No d x d
     factorization or inversion is made here.
     """
+    xp = namespace(rows)
+    if xp is not np:
+        if inverse is not None:
+            return xp.sum((rows @ inverse) * rows, axis=1)
+        whitened = solve_triangular(factor, rows.T, xp, lower=False, transposed=True)
+        return xp.sum(whitened * whitened, axis=0)
     if inverse is not None:
         return np.einsum("ij,ij->i", rows @ inverse, rows)
     whitened = linalg.solve_triangular(factor, rows.T, trans="T", check_finite=False)
@@ -264,22 +272,19 @@ def solver_at_reg(precision, inverse, reg_from, reg_to):
         return None, inverse
     if reg_from != reg_to:
         precision = shift_precision(precision, reg_from, reg_to)
-    factor, _ = linalg.cho_factor(precision, lower=False, check_finite=False)
-    return factor, None
+    return cho_factor(precision, namespace(precision)), None
 
 
 def solve_at_reg(factor, inverse, cross):
     """``W = R^{-1} Q`` from :func:`solver_at_reg`'s factor or inverse."""
     if inverse is not None:
         return inverse @ cross
-    return linalg.cho_solve((factor, False), cross, check_finite=False)
+    return cho_solve(factor, cross, namespace(factor))
 
 
 def shift_precision(precision, reg_from, reg_to):
     """``R + (reg_to - reg_from) I``: the precision of the same rows under another prior."""
-    shifted = precision.copy()
-    shifted.flat[:: shifted.shape[0] + 1] += reg_to - reg_from
-    return shifted
+    return add_to_diagonal(precision + 0.0, reg_to - reg_from, namespace(precision))
 
 
 def shift_inverse(inverse, reg_from, reg_to):
@@ -288,9 +293,12 @@ def shift_inverse(inverse, reg_from, reg_to):
     ``I + delta K`` has eigenvalues ``(lambda + reg_to) / (lambda + reg_from)``, so
     its condition number is at most ``max(reg_to / reg_from, reg_from / reg_to)``.
     """
-    system = (reg_to - reg_from) * inverse
-    system.flat[:: system.shape[0] + 1] += 1.0
-    shifted = linalg.solve(system, inverse, assume_a="sym", check_finite=False)
+    xp = namespace(inverse)
+    system = add_to_diagonal((reg_to - reg_from) * inverse, 1.0, xp)
+    if xp is np:
+        shifted = linalg.solve(system, inverse, assume_a="sym", check_finite=False)
+    else:
+        shifted = xp.linalg.solve(system, inverse)
     return (shifted + shifted.T) / 2
 
 

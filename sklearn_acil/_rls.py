@@ -23,12 +23,24 @@ enter as ``sqrt(w) * X`` so that both forms see ``X^T diag(w) X``.
 
 import contextlib
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import linalg, sparse
 from scipy.linalg import lapack
 from threadpoolctl import ThreadpoolController
+
+from ._array_api import (
+    add_to_diagonal,
+    cho_factor,
+    cho_solve,
+    cholesky,
+    namespace,
+    place_columns,
+    solve_triangular,
+)
+from ._array_api import device as _device
 
 # Below these sizes (flops) dense work runs on one BLAS thread. Measured with
 # `python -m benchmarks speed --thread-sweep` (1 against 2 OpenBLAS threads, alternating,
@@ -45,8 +57,8 @@ SMALL_SYMMETRIC_FLOPS = 2e9
 _controller = None
 
 
-def blas_threads(flops, symmetric=False):
-    """A context running BLAS on one thread when the work is small, else a no-op.
+def blas_threads(flops, symmetric=False, xp=np):
+    """A context running numpy's BLAS on one thread when the work is small, else a no-op.
 
     ``flops`` is the work's size; it is small below ``SMALL_PRODUCT_FLOPS`` for a
     general product, below ``SMALL_SYMMETRIC_FLOPS`` for ``symmetric`` work (a Gram
@@ -56,10 +68,11 @@ def blas_threads(flops, symmetric=False):
     solve has been seen to take 1.4 s on 2 threads against 11 ms on one). Larger
     work keeps the libraries' own thread count. The controller is built once:
     building it scans the loaded libraries (about 1 ms), a limit through it costs
-    about 10 us.
+    about 10 us. Arrays of another namespace (``xp``: torch...) keep their
+    library's own threads.
     """
     global _controller
-    if flops >= (SMALL_SYMMETRIC_FLOPS if symmetric else SMALL_PRODUCT_FLOPS):
+    if xp is not np or flops >= (SMALL_SYMMETRIC_FLOPS if symmetric else SMALL_PRODUCT_FLOPS):
         return contextlib.nullcontext()
     if _controller is None:
         _controller = ThreadpoolController()
@@ -85,15 +98,16 @@ class RLSState:
         return self.cross.shape[0]
 
 
-def initial_state(n_features, n_classes, reg, form):
+def initial_state(n_features, n_classes, reg, form, xp=np, device=None):
     """The state before any row: ``R = reg * I``, ``Q = 0``.
 
     ``form`` is ``"cholesky"`` (store R), ``"woodbury"`` (store K = I / reg) or
     ``"both"``: both are free here, so that ``solver="auto"`` can start in either
-    form without paying a conversion.
+    form without paying a conversion. The arrays are float64 of namespace ``xp``
+    on ``device``.
     """
-    eye = np.eye(n_features)
-    cross = np.zeros((n_features, n_classes))
+    eye = xp.eye(n_features, dtype=xp.float64, device=device)
+    cross = xp.zeros((n_features, n_classes), dtype=xp.float64, device=device)
     precision = None if form == "woodbury" else eye * reg
     inverse = None if form == "cholesky" else eye / reg
     return RLSState(precision=precision, inverse=inverse, cross=cross)
@@ -101,9 +115,10 @@ def initial_state(n_features, n_classes, reg, form):
 
 def _symmetric_inverse(matrix):
     """Inverse of a symmetric positive definite matrix through its Cholesky factor."""
-    with blas_threads(float(matrix.shape[0]) ** 3, symmetric=True):
-        factor = linalg.cho_factor(matrix, lower=False, check_finite=False)
-        inverse = linalg.cho_solve(factor, np.eye(matrix.shape[0]), check_finite=False)
+    xp = namespace(matrix)
+    with blas_threads(float(matrix.shape[0]) ** 3, symmetric=True, xp=xp):
+        eye = xp.eye(matrix.shape[0], dtype=matrix.dtype, device=_device(matrix))
+        inverse = cho_solve(cho_factor(matrix, xp), eye, xp)
     # (a + b) / 2 == (b + a) / 2 exactly: the result is exactly symmetric.
     return (inverse + inverse.T) / 2
 
@@ -127,9 +142,10 @@ def weighted_rows(X, Y, sample_weight):
 
     ``Y`` may be a scipy sparse array (one-hot targets).
     """
-    if np.all(sample_weight == 1.0):
+    xp = namespace(sample_weight)
+    if xp.all(sample_weight == 1.0):
         return X, Y
-    root = np.sqrt(sample_weight)[:, np.newaxis]
+    root = xp.sqrt(sample_weight)[:, None]
     if sparse.issparse(Y):
         return X * root, Y.multiply(root).tocsr()
     return X * root, Y * root
@@ -159,7 +175,7 @@ def gram_update(state, X, Y, eta):
     rank-k update, so R stays exactly symmetric).
     """
     n_rows, d = X.shape
-    with blas_threads(float(n_rows) * d * d, symmetric=True):
+    with blas_threads(float(n_rows) * d * d, symmetric=True, xp=namespace(X)):
         precision = X.T @ X
     if eta != 1.0:
         precision *= eta
@@ -194,20 +210,23 @@ def woodbury_update(state, X, Y, eta):
     inverse = inverse_of(state)
     weights = state.weights
     n_rows, d = X.shape
-    scaled = X if eta == 1.0 else X * np.sqrt(eta)
-    with blas_threads(3.0 * n_rows * d * (d + n_rows)):
+    xp = namespace(X)
+    scaled = X if eta == 1.0 else X * math.sqrt(eta)
+    with blas_threads(3.0 * n_rows * d * (d + n_rows), xp=xp):
         z_k = scaled @ inverse
-        capacitance = z_k @ scaled.T
-        capacitance.flat[:: n_rows + 1] += 1.0
-        factor = linalg.cholesky(capacitance, lower=True, overwrite_a=True, check_finite=False)
-        solve = _lower_solver(factor)
+        capacitance = add_to_diagonal(z_k @ scaled.T, 1.0, xp)
+        factor = cholesky(capacitance, xp, overwrite=True)
+        solve = _lower_solver(factor, xp)
         gain = solve(z_k)
         updated = gain.T @ gain
-        np.subtract(inverse, updated, out=updated)
+        if xp is np:
+            np.subtract(inverse, updated, out=updated)
+        else:
+            updated = inverse - updated
         new_weights = None
         if weights is not None:
-            targets = Y.toarray() if sparse.issparse(Y) else np.asarray(Y)
-            residual = targets * (1.0 / np.sqrt(eta))
+            targets = Y.toarray() if sparse.issparse(Y) else Y
+            residual = targets * (1.0 / math.sqrt(eta))
             residual -= scaled @ weights
             new_weights = weights + gain.T @ solve(residual)
     return RLSState(precision=None, inverse=updated, cross=state.cross + X.T @ Y, weights=new_weights)
@@ -219,8 +238,13 @@ def woodbury_update(state, X, Y, eta):
 EXPLICIT_FACTOR_INVERSE_ROWS = 256
 
 
-def _lower_solver(factor):
-    """A function ``M -> L^{-1} M`` for the lower Cholesky factor ``L`` (B x B)."""
+def _lower_solver(factor, xp=np):
+    """A function ``M -> L^{-1} M`` for the lower Cholesky factor ``L`` (B x B).
+
+    On another namespace than numpy (``xp``), its own triangular solve.
+    """
+    if xp is not np:
+        return lambda rhs: solve_triangular(factor, rhs, xp)
     if factor.shape[0] <= EXPLICIT_FACTOR_INVERSE_ROWS:
         factor_inverse, info = lapack.dtrtri(factor, lower=1)
         if info == 0:
@@ -294,12 +318,12 @@ def solve_weights(state):
     if state.weights is not None:
         return state.weights
     d, c = state.cross.shape
+    xp = namespace(state.cross)
     if state.inverse is not None:
-        with blas_threads(2.0 * d * d * c):
+        with blas_threads(2.0 * d * d * c, xp=xp):
             return state.inverse @ state.cross
-    with blas_threads(d**3 / 3.0 + 2.0 * d * d * c, symmetric=True):
-        factor = linalg.cho_factor(state.precision, lower=False, check_finite=False)
-        return linalg.cho_solve(factor, state.cross, check_finite=False)
+    with blas_threads(d**3 / 3.0 + 2.0 * d * d * c, symmetric=True, xp=xp):
+        return cho_solve(cho_factor(state.precision, xp), state.cross, xp)
 
 
 def reindex_classes(state, positions, n_classes):
@@ -309,12 +333,11 @@ def reindex_classes(state, positions, n_classes):
     """
     if n_classes == state.cross.shape[1]:
         return state
-    cross = np.zeros((state.n_features, n_classes))
-    cross[:, positions] = state.cross
+    xp = namespace(state.cross)
+    cross = place_columns(state.cross, positions, n_classes, xp)
     weights = None
     if state.weights is not None:
-        weights = np.zeros((state.n_features, n_classes))
-        weights[:, positions] = state.weights
+        weights = place_columns(state.weights, positions, n_classes, xp)
     return RLSState(precision=state.precision, inverse=state.inverse, cross=cross, weights=weights)
 
 
@@ -324,7 +347,7 @@ def merge_states(first, second, reg, form):
     Both states must already share one label set (same Q width and column order).
     """
     precision = precision_of(first) + precision_of(second)
-    precision.flat[:: precision.shape[0] + 1] -= reg
+    precision = add_to_diagonal(precision, -reg, namespace(precision))
     merged = RLSState(precision=precision, inverse=None, cross=first.cross + second.cross)
     if form == "woodbury":
         return RLSState(precision=None, inverse=inverse_of(merged), cross=merged.cross)

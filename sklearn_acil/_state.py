@@ -35,13 +35,17 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from . import _posterior, _rls
+from ._array_api import device, namespace, place_columns
 
 
 def _read_only(array):
     # A fresh C-ordered copy (these arrays are small): the state owns it, and a
     # copy of the state (pickle, deepcopy) is the same state byte for byte,
     # strides included. An array that is already a read-only C-ordered array of
-    # its own (one a previous snapshot froze, passed on unchanged) is kept.
+    # its own (one a previous snapshot froze, passed on unchanged) is kept, and so
+    # are arrays of other namespaces (no read-only flag).
+    if not isinstance(array, np.ndarray) and hasattr(array, "__dlpack__"):
+        return array
     if (
         isinstance(array, np.ndarray)
         and not array.flags.writeable
@@ -83,7 +87,7 @@ def appended_record(records, eta, fingerprint):
 
 def _freeze_component(state):
     for array in (state.precision, state.inverse, state.cross, state.weights):
-        if array is not None:
+        if isinstance(array, np.ndarray):
             array.setflags(write=False)
     return state
 
@@ -91,6 +95,10 @@ def _freeze_component(state):
 @dataclass(frozen=True, eq=False)
 class AnalyticState:
     """Everything a fitted analytic classifier has learned, after one call.
+
+    The label bookkeeping (``classes``, ``learned_mask``, the call records) is
+    numpy on the host; the math (``components``, ``class_mass``, ``centers``) is in
+    the namespace and on the device of the rows learned (numpy, torch...).
 
     Attributes
     ----------
@@ -149,11 +157,13 @@ class AnalyticState:
         """
         form = "both" if solver == "auto" else solver
         n_features = centers.shape[1]
+        xp, where = namespace(centers), device(centers)
         components = tuple(
-            _rls.initial_state(n_features, len(classes), reg, form) for _ in range(len(centers))
+            _rls.initial_state(n_features, len(classes), reg, form, xp, where)
+            for _ in range(centers.shape[0])
         )
         learned = np.zeros(len(classes), dtype=bool)
-        class_mass = np.zeros((len(centers), len(classes)))
+        class_mass = xp.zeros((centers.shape[0], len(classes)), dtype=xp.float64, device=where)
         return cls(
             classes, learned, components, class_mass, projection, centers, n_calls=0,
             reg=float(reg), call_records=(),
@@ -177,7 +187,7 @@ class AnalyticState:
     @property
     def class_counts(self):
         """Learned weight of each class: its rows' weights (responsibilities sum to 1)."""
-        return self.class_mass.sum(axis=0)
+        return namespace(self.class_mass).sum(self.class_mass, axis=0)
 
     def widened(self, classes):
         """Components, class mass and learned mask moved to the wider sorted label set.
@@ -191,8 +201,7 @@ class AnalyticState:
         positions = np.searchsorted(classes, self.classes)
         learned = np.zeros(len(classes), dtype=bool)
         learned[positions] = self.learned_mask
-        class_mass = np.zeros((len(self.centers), len(classes)))
-        class_mass[:, positions] = self.class_mass
+        class_mass = place_columns(self.class_mass, positions, len(classes), namespace(self.class_mass))
         components = self.components
         solved = self.solved.get(_cache_key("weights", self.reg))
         if solved is not None:
@@ -265,7 +274,7 @@ class AnalyticState:
     def predictive_variance(self, student, gamma, reg=None):
         """``sum_k gamma_k(x) z^T R_k^{-1} z`` at ``reg``: n d^2 per component."""
         reg = self.reg if reg is None else float(reg)
-        variance = np.zeros(student.shape[0])
+        variance = 0.0
         for k, (factor, inverse) in enumerate(self._solvers(reg)):
             variance += gamma[:, k] * _posterior.predictive_variance(student, factor, inverse)
         return variance
@@ -305,6 +314,11 @@ class AnalyticState:
         """
         if logit_weights is None:
             logit_weights = self.logit_weights(reg)
+        xp = namespace(student)
+        if xp is not np:
+            logits = sum(gamma[:, k : k + 1] * (student @ w) for k, w in enumerate(logit_weights))
+            learned = xp.asarray(self.learned_mask.copy(), device=device(student))
+            return xp.where(learned, logits * kappa, 0.0)
         logits = np.zeros((student.shape[0], len(self.classes)))
         for k, weights in enumerate(logit_weights):
             logits += gamma[:, k : k + 1] * (student @ weights)
@@ -315,6 +329,14 @@ class AnalyticState:
 
 def _shared_norm_columns(weights, class_mass):
     """``W_k[:, c] / n_c`` with the mass-weighted shared norms of :meth:`AnalyticState.logit_weights`."""
+    xp = namespace(class_mass)
+    if xp is not np:
+        column_norms = xp.stack([xp.linalg.vector_norm(w, axis=0) for w in weights])
+        total_mass = xp.sum(class_mass, axis=0)
+        share = class_mass / xp.where(total_mass > 0, total_mass, 1.0)
+        shared_norms = xp.sum(share * column_norms, axis=0)
+        shared_norms = xp.where(shared_norms == 0.0, 1.0, shared_norms)
+        return tuple(w / shared_norms for w in weights)
     column_norms = np.stack([np.linalg.norm(w, axis=0) for w in weights])
     total_mass = class_mass.sum(axis=0)
     share = class_mass / np.where(total_mass > 0, total_mass, 1.0)

@@ -6,8 +6,11 @@ label set, of the classes a call's teacher was fitted on.
 
 import numpy as np
 from scipy import sparse
-from scipy.special import softmax
 from sklearn.preprocessing import normalize
+
+from ._array_api import device, namespace
+from ._array_api import place_columns as _place_columns
+from ._array_api import softmax as _softmax
 
 
 # Sums of squares in [_SAFE_SQUARES, inf) were computed without overflow and without
@@ -27,6 +30,9 @@ def l2_rows(X):
     ``nrm2`` guards the same sum; the others, almost always all of them, take the
     plain sum of squares, which keeps the hot path at one pass over the rows.
     """
+    xp = namespace(X)
+    if xp is not np:
+        return _l2_rows_xp(X, xp)
     squares = np.einsum("ij,ij->i", X, X)
     unsafe = ~((squares >= _SAFE_SQUARES) & (squares < np.inf))
     norms = np.sqrt(squares)
@@ -34,6 +40,20 @@ def l2_rows(X):
         norms[unsafe] = _guarded_norms(X[unsafe])
     norms[norms == 0.0] = 1.0
     return X / norms[:, np.newaxis]
+
+
+def _l2_rows_xp(X, xp):
+    """:func:`l2_rows` in an array API namespace (no ``einsum``, no masked writes)."""
+    squares = xp.sum(X * X, axis=1)
+    unsafe = ~((squares >= _SAFE_SQUARES) & (squares < xp.inf))
+    norms = xp.sqrt(squares)
+    if xp.any(unsafe):
+        largest = xp.max(xp.abs(X), axis=1)
+        scale = xp.where(largest == 0.0, 1.0, largest)
+        scaled = X / scale[:, None]
+        norms = xp.where(unsafe, largest * xp.sqrt(xp.sum(scaled * scaled, axis=1)), norms)
+    norms = xp.where(norms == 0.0, 1.0, norms)
+    return X / norms[:, None]
 
 
 def _guarded_norms(X):
@@ -50,17 +70,31 @@ def cosine_logits(X_normalized, weights, kappa):
     ``X_normalized`` has unit rows. A column of ``weights`` that is exactly zero
     (a class never learned) stays zero, so its logit is 0.
     """
+    xp = namespace(weights)
+    if xp is not np:
+        norms = xp.linalg.vector_norm(weights, axis=0)
+        return kappa * (X_normalized @ (weights / xp.where(norms == 0.0, 1.0, norms)))
     return kappa * (X_normalized @ normalize(weights, norm="l2", axis=0))
 
 
-def onehot_targets(y_indices, n_classes, as_sparse=False):
+def onehot_targets(y_indices, n_classes, as_sparse=False, like=None):
     """The one-hot matrix of plain ACIL: row i has a 1 in column ``y_indices[i]``.
 
     With ``as_sparse``, a CSR array: then ``X^T Y`` costs B d instead of 2 B d C
     flops, a third of a call's cost at d = 384, C = 100. It is built from its CSR
     arrays directly (one entry per row), without a coordinate-format conversion.
+
+    ``y_indices`` is a host (numpy) array. With ``like``, an array of another
+    namespace than numpy, the matrix is a dense float64 array of that namespace
+    on its device (the array API has no sparse arrays), built there from the
+    indices.
     """
     n_rows = y_indices.shape[0]
+    xp = np if like is None else namespace(like)
+    if xp is not np:
+        indices = xp.asarray(y_indices, device=device(like))
+        columns = xp.arange(n_classes, device=device(like))
+        return xp.astype(indices[:, None] == columns[None, :], xp.float64)
     if as_sparse:
         return sparse.csr_array(
             (np.ones(n_rows), np.asarray(y_indices), np.arange(n_rows + 1)),
@@ -76,13 +110,17 @@ def mix_targets(scaled_logits, spread=None):
 
     ``Y = l1norm(0.6 softmax(S) + 0.2 softmax(S + spread) + 0.2 softmax(S - spread))``.
     """
+    xp = namespace(scaled_logits)
     if spread is None:
-        return softmax(scaled_logits, axis=1)
+        return _softmax(scaled_logits, xp)
     mixed = (
-        0.6 * softmax(scaled_logits, axis=1)
-        + 0.2 * softmax(scaled_logits + spread, axis=1)
-        + 0.2 * softmax(scaled_logits - spread, axis=1)
+        0.6 * _softmax(scaled_logits, xp)
+        + 0.2 * _softmax(scaled_logits + spread, xp)
+        + 0.2 * _softmax(scaled_logits - spread, xp)
     )
+    if xp is not np:
+        total = xp.sum(xp.abs(mixed), axis=1, keepdims=True)
+        return mixed / xp.where(total == 0.0, 1.0, total)
     return normalize(mixed, norm="l1", axis=1)
 
 
@@ -99,9 +137,7 @@ def local_positions(positions, y_indices):
 
 def place_columns(local_targets, positions, n_classes):
     """Targets over a call's classes placed in their columns of the full label set."""
-    targets = np.zeros((local_targets.shape[0], n_classes))
-    targets[:, positions] = local_targets
-    return targets
+    return _place_columns(local_targets, positions, n_classes, namespace(local_targets))
 
 
 def eta_gmm(n_known, n_total):

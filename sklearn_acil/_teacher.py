@@ -9,6 +9,7 @@ from sklearn.utils._param_validation import Interval
 from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import _check_sample_weight, check_is_fitted, validate_data
 
+from ._array_api import add_to_diagonal, cho_factor, cho_solve, namespace
 from ._targets import cosine_logits, l2_rows, onehot_targets
 
 # Eq. 8: eps_stable = 1e-5 * Tr(R) / D.
@@ -22,7 +23,7 @@ def teacher_statistics(X_normalized, targets, sample_weight):
 
     Sums over rows, so the statistics of a call split into chunks add up.
     """
-    root = np.sqrt(sample_weight)[:, np.newaxis]
+    root = namespace(sample_weight).sqrt(sample_weight)[:, None]
     X_weighted = X_normalized * root
     return X_weighted.T @ X_weighted, X_weighted.T @ (targets * root)
 
@@ -33,6 +34,12 @@ def solve_teacher(gram, cross, reg):
     ``R = reg * I + gram`` and ``W = (R + eps_stable I)^{-1} cross`` with
     ``eps_stable = 1e-5 * Tr(R) / D``.
     """
+    xp = namespace(gram)
+    if xp is not np:
+        precision = add_to_diagonal(gram + 0.0, reg, xp)
+        eps_stable = _STABILITY * xp.sum(xp.linalg.diagonal(precision)) / precision.shape[0]
+        precision = add_to_diagonal(precision, eps_stable, xp)
+        return cho_solve(cho_factor(precision, xp), cross, xp)
     precision = gram + reg * np.eye(gram.shape[0])
     eps_stable = _STABILITY * np.trace(precision) / precision.shape[0]
     precision.flat[:: precision.shape[0] + 1] += eps_stable

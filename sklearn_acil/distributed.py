@@ -48,7 +48,7 @@ from sklearn.utils.validation import (
     validate_data,
 )
 
-from ._analytic import AnalyticClassifier
+from ._analytic import AnalyticClassifier, _check_numpy_state
 from ._call_statistics import (
     CallModel,
     absorb,
@@ -288,6 +288,9 @@ def _update(est, X, y, classes, sample_weight, reset, split_every, unlearn=False
     check_call_targets(labels["all"])
     if labels["positive"].size == 0:
         raise ValueError("Sample weights must contain at least one non-zero number.")
+    if not reset:
+        # The chunks' sums are numpy: a state on another namespace cannot take them.
+        _check_numpy_state(est, "dask_partial_fit" if not unlearn else "dask_unlearn")
     # reg acts at solve time: a call goes on from the state it gives.
     previous = None if reset else est._snapshot.with_reg(est.reg)
     if unlearn:

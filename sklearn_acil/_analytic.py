@@ -16,7 +16,16 @@ from sklearn.utils.validation import (
 )
 
 from . import _state
-from ._array_api import device, log_softmax, namespace, softmax, state_dtype, to_namespace, to_numpy
+from ._array_api import (
+    device,
+    labels_at,
+    log_softmax,
+    namespace,
+    softmax,
+    state_dtype,
+    to_namespace,
+    to_numpy,
+)
 from ._call_statistics import (
     CallModel,
     absorb,
@@ -462,7 +471,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
             the labels are numbers; other labels (strings) as a numpy array.
         """
         snapshot, logits = self._logits(X, "predict")
-        return _labels_at(snapshot.classes, _learned_argmax(logits, snapshot.learned_mask))
+        return labels_at(snapshot.classes, _learned_argmax(logits, snapshot.learned_mask))
 
     def predict_proba(self, X):
         """Softmax of the logits over learned classes; 0 for the others.
@@ -769,19 +778,6 @@ def _learned_argmax(logits, learned_mask):
         logits[:, ~learned_mask] = -np.inf
         return np.argmax(logits, axis=1)
     return xp.argmax(_learned_or(logits, learned_mask, -np.inf), axis=1)
-
-
-def _labels_at(classes, indices):
-    """``classes[indices]``: in the namespace of ``indices`` when the labels are numbers.
-
-    The array API has no string dtype: other labels come back as a host numpy array.
-    """
-    xp = namespace(indices)
-    if xp is np:
-        return classes[indices]
-    if classes.dtype.kind not in "biuf":
-        return classes[to_numpy(indices)]
-    return xp.take(xp.asarray(classes.copy(), device=device(indices)), indices, axis=0)
 
 
 def _check_mergeable(first, second):

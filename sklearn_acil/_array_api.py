@@ -169,3 +169,16 @@ def place_columns(columns, positions, n_columns, xp):
     zero = xp.zeros((columns.shape[0], 1), dtype=columns.dtype, device=device(columns))
     padded = xp.concat([columns, zero], axis=1)
     return xp.take(padded, xp.asarray(source, device=device(columns)), axis=1)
+
+
+def labels_at(classes, indices):
+    """``classes[indices]``: in the namespace of ``indices`` when the labels are numbers.
+
+    The array API has no string dtype: other labels come back as a host numpy array.
+    """
+    xp = namespace(indices)
+    if xp is np:
+        return classes[indices]
+    if classes.dtype.kind not in "biuf":
+        return classes[to_numpy(indices)]
+    return xp.take(xp.asarray(classes.copy(), device=device(indices)), indices, axis=0)

@@ -5,11 +5,12 @@ from numbers import Real
 import numpy as np
 from scipy import linalg
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
+from sklearn.utils._array_api import check_same_namespace
 from sklearn.utils._param_validation import Interval
 from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import _check_sample_weight, check_is_fitted, validate_data
 
-from ._array_api import add_to_diagonal, cho_factor, cho_solve, namespace
+from ._array_api import add_to_diagonal, cho_factor, cho_solve, labels_at, namespace, to_numpy
 from ._targets import cosine_logits, l2_rows, onehot_targets
 
 # Eq. 8: eps_stable = 1e-5 * Tr(R) / D.
@@ -71,9 +72,11 @@ class TaskSpecialistTeacher(ClassifierMixin, BaseEstimator):
     Attributes
     ----------
     classes_ : ndarray of shape (n_classes,)
-        Sorted labels seen in ``fit``.
+        Sorted labels seen in ``fit`` (numpy, whatever the input).
     coef_ : ndarray of shape (n_features, n_classes)
-        Ridge weights ``W_teacher`` of Eq. 8 (before column normalization).
+        Ridge weights ``W_teacher`` of Eq. 8 (before column normalization),
+        float64, in the namespace and on the device of the rows of ``fit`` when
+        array API dispatch is on (see :class:`AnalyticClassifier`).
     n_features_in_ : int
         Number of features seen in ``fit``.
     feature_names_in_ : ndarray of shape (n_features_in_,)
@@ -121,16 +124,16 @@ class TaskSpecialistTeacher(ClassifierMixin, BaseEstimator):
         self : TaskSpecialistTeacher
             The fitted teacher.
         """
-        X, y = validate_data(self, X, y, dtype=np.float64)
+        xp = namespace(X)
+        X, y = validate_data(self, X, to_numpy(y), dtype=xp.float64)
         check_classification_targets(y)
         sample_weight = _check_sample_weight(
-            sample_weight, X, dtype=np.float64, ensure_non_negative=True
+            sample_weight, X, dtype=xp.float64, ensure_non_negative=True
         )
         classes, y_indices = np.unique(y, return_inverse=True)
         X_normalized = l2_rows(X)
-        self.coef_ = teacher_weights(
-            X_normalized, onehot_targets(y_indices, len(classes)), sample_weight, self.reg
-        )
+        targets = onehot_targets(y_indices, len(classes), like=X_normalized)
+        self.coef_ = teacher_weights(X_normalized, targets, sample_weight, self.reg)
         self.classes_ = classes
         return self
 
@@ -147,7 +150,7 @@ class TaskSpecialistTeacher(ClassifierMixin, BaseEstimator):
         scores : ndarray of shape (n_samples, n_classes) or (n_samples,)
             Logits; 1-D (``logit_1 - logit_0``) in the two-class case.
         """
-        logits = self._logits(X)
+        logits = self._logits(X, "decision_function")
         if logits.shape[1] == 2:
             return logits[:, 1] - logits[:, 0]
         return logits
@@ -165,10 +168,16 @@ class TaskSpecialistTeacher(ClassifierMixin, BaseEstimator):
         y_pred : ndarray of shape (n_samples,)
             Predicted labels.
         """
-        logits = self._logits(X)
-        return self.classes_[np.argmax(logits, axis=1)]
+        logits = self._logits(X, "predict")
+        return labels_at(self.classes_, namespace(logits).argmax(logits, axis=1))
 
-    def _logits(self, X):
+    def _logits(self, X, method):
         check_is_fitted(self)
-        X = validate_data(self, X, dtype=np.float64, reset=False)
+        X = validate_data(self, X, dtype=namespace(X).float64, reset=False)
+        check_same_namespace(X, self, attribute="coef_", method=method)
         return cosine_logits(l2_rows(X), self.coef_, self.kappa)
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.array_api_support = True
+        return tags

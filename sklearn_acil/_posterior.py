@@ -315,6 +315,15 @@ def gram_spectrum(reg, precision=None, inverse=None):
     eigenvectors : ndarray of shape (d, d)
         Orthonormal columns.
     """
+    xp = namespace(precision, inverse)
+    if xp is not np:
+        if precision is not None:
+            values, vectors = xp.linalg.eigh(precision)
+            values = values - reg
+        else:
+            values, vectors = xp.linalg.eigh(inverse)
+            values = 1.0 / values - reg
+        return xp.clip(values, min=0.0), vectors
     if precision is not None:
         values, vectors = linalg.eigh(precision, check_finite=False)
         values = values - reg

@@ -35,7 +35,11 @@ def namespace(*arrays):
     :func:`sklearn.utils._array_api.get_namespace`, which returns numpy unless
     array API dispatch is on. ``None`` entries are ignored.
     """
-    if all(a is None or isinstance(a, np.ndarray) for a in arrays):
+    # A plain loop: this runs a few times per call on the numpy hot path (0.1 us).
+    for array in arrays:
+        if array is not None and not isinstance(array, np.ndarray):
+            break
+    else:
         return np
     xp, _ = get_namespace(*(a for a in arrays if a is not None and not isinstance(a, np.ndarray)))
     return np if _is_numpy_namespace(xp) else xp

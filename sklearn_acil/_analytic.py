@@ -96,7 +96,11 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         class an expert barely saw to unit norm, and it would compete with the
         expert's real classes. With 1 component ``n_c = ||W[:, c]||``: Eq. 17,
         the paper's Methodology form. A first call with fewer distinct rows than
-        components uses one component per distinct row, and warns.
+        components uses one component per distinct row, and warns. For rows of
+        another array namespace than numpy (torch...), K-Means is fitted by
+        scikit-learn on a host (numpy) copy of the first call's rows and its
+        centers are moved to the rows' device; the responsibilities are computed
+        there.
     gmm_scaling : bool, default=False
         Multiply the Gram term by ``eta_gmm = 1 + 0.25 / (1 + 0.5 C_known / C)``
         (Eq. 12), ``C_known`` counting learned classes after the call's classes
@@ -193,6 +197,29 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     pays for W. A W kept up to date by the Woodbury form equals the W solved from
     the state to rounding (5e-15 relative after 100 calls of 32 rows at d = 384),
     not bit for bit.
+
+    **Array API.** With ``sklearn.set_config(array_api_dispatch=True)`` (or inside
+    ``sklearn.config_context(array_api_dispatch=True)``), rows of an array API
+    namespace (torch tensors on any device, ``array_api_strict``) are learned in
+    that namespace and on that device: R or K, Q, W, the call's teacher, the
+    partition's centers, the responsibilities and the class masses live there,
+    and ``decision_function``, ``predict_proba``, ``predict_log_proba``,
+    ``novelty_score`` and ``predict`` return arrays there (``predict`` returns
+    numpy labels when they are not numbers: the array API has no strings). The
+    numbers are the numpy path's to rounding (1e-10 relative on W in float64,
+    every variant and solver). float32 rows are cast to float64 on their device
+    (the state is float64); a device without float64 (Apple MPS) is refused
+    with a ValueError. On the host stay the label set, the learned mask and the
+    call records, the first call's K-Means (see ``n_components``) and the
+    ``projection`` (a scikit-learn transformer, fitted and applied on a host
+    copy, its output moved back to the device). One-hot targets are a scipy
+    sparse array on numpy and dense elsewhere. ``select_reg`` and ``merge``
+    (estimators of one namespace and device) work; ``unlearn``,
+    ``dask_partial_fit`` and ``dask_unlearn`` need a numpy state and raise
+    ValueError otherwise. ``pickle`` keeps the state in its namespace and on its
+    device (torch saves a tensor with its device); ``skops`` files hold numpy
+    states only. The one-thread BLAS limits apply to numpy only. Rows of another
+    namespace than the state's (numpy rows for a torch state) raise ValueError.
 
     References
     ----------

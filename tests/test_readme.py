@@ -3,6 +3,8 @@
 import re
 from pathlib import Path
 
+import pytest
+
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
@@ -52,3 +54,13 @@ def test_readme_calibration_recipe_lowers_the_log_loss(capsys):
     assert after < before
     text = README.read_text()
     assert f"log-loss {before:.3f} -> {after:.3f} on this example" in text
+
+
+def test_readme_array_api_example_runs(capsys):
+    pytest.importorskip("torch")
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    (example,) = [block for block in blocks if "array_api_dispatch=True" in block]
+    exec(compile(example, str(README), "exec"), {})
+    kind, accuracy = capsys.readouterr().out.strip().splitlines()
+    assert kind == "Tensor torch.float64 True"
+    assert float(accuracy) > 0.9

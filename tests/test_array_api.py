@@ -280,3 +280,20 @@ def test_numpy_rows_keep_the_numpy_state_with_dispatch_on():
         scores = est.decision_function(X_test)
     assert isinstance(scores, np.ndarray)
     np.testing.assert_array_equal(scores, ref.decision_function(X_test))
+
+
+@pytest.mark.parametrize("solver", ["cholesky", "woodbury"])
+def test_a_reg_set_mid_stream_equals_the_numpy_path(solver):
+    # set_params(reg=...) shifts R (Cholesky form) or solves for the new K (Woodbury form).
+    calls, X_test = _stream()
+    convert = NAMESPACES["torch-cpu"]
+    ref = _run(_estimator("uacil", solver=solver), calls[:3], np.asarray)
+    ref.set_params(reg=2.0)
+    _run(ref, calls[3:], np.asarray)
+    with sklearn.config_context(array_api_dispatch=True):
+        est = _run(_estimator("uacil", solver=solver), calls[:3], convert)
+        est.set_params(reg=2.0)
+        _run(est, calls[3:], convert)
+        scores = est.decision_function(convert(X_test))
+    assert _max_weight_difference(est, ref) <= PARITY_RTOL
+    assert _relative(scores, ref.decision_function(X_test)) <= PARITY_RTOL

@@ -18,6 +18,7 @@ from sklearn.utils.validation import (
 from . import _state
 from ._array_api import (
     device,
+    input_namespace,
     labels_at,
     log_softmax,
     namespace,
@@ -379,7 +380,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         Rows of an array API namespace (with dispatch on) stay in it and on their
         device; labels are label-set bookkeeping and go to the host.
         """
-        xp = namespace(X)
+        xp = input_namespace(X)
         X, y = validate_data(self, X, to_numpy(y), reset=reset, dtype=[xp.float64, xp.float32])
         if not reset:
             _check_state_namespace(self, self._snapshot, X, "partial_fit")
@@ -449,7 +450,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         return snapshot, snapshot.logits(student, gamma, self.kappa, self.reg)
 
     def _student_and_responsibilities(self, snapshot, X, method):
-        xp = namespace(X)
+        xp = input_namespace(X)
         X = validate_data(self, X, reset=False, dtype=[xp.float64, xp.float32])
         _check_state_namespace(self, snapshot, X, method)
         student = student_rows(snapshot.projection, _as_state_dtype(X, xp))

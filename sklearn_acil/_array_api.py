@@ -21,19 +21,26 @@ from sklearn.utils._array_api import (
     _is_numpy_namespace,
     _is_xp_namespace,
     _max_precision_float_dtype,
-    device,
     get_namespace,
     move_to,
 )
+
+
+# Namespace of each array type seen with dispatch on. scikit-learn's get_namespace
+# re-checks the configuration and the libraries' versions on every call (about 60 us
+# for a torch tensor, a tenth of a small call); a type's namespace never changes.
+_NAMESPACE_OF_TYPE = {}
 
 
 def namespace(*arrays):
     """The namespace of ``arrays``: ``numpy`` itself for numpy arrays.
 
     Numpy arrays (the usual input) are recognized by their type, without asking
-    scikit-learn's configuration; anything else goes through
-    :func:`sklearn.utils._array_api.get_namespace`, which returns numpy unless
-    array API dispatch is on. ``None`` entries are ignored.
+    scikit-learn's configuration. Another array's namespace is scikit-learn's
+    :func:`~sklearn.utils._array_api.get_namespace` the first time its type is
+    seen with array API dispatch on (with dispatch off it is numpy), then
+    remembered: a state learned with dispatch on stays in its namespace. ``None``
+    entries are ignored; the arrays are assumed to share one namespace.
     """
     # A plain loop: this runs a few times per call on the numpy hot path (0.1 us).
     for array in arrays:
@@ -41,8 +48,30 @@ def namespace(*arrays):
             break
     else:
         return np
-    xp, _ = get_namespace(*(a for a in arrays if a is not None and not isinstance(a, np.ndarray)))
+    xp = _NAMESPACE_OF_TYPE.get(type(array))
+    if xp is None:
+        xp, _ = get_namespace(array)
+        if _is_numpy_namespace(xp):
+            return np
+        _NAMESPACE_OF_TYPE[type(array)] = xp
+    return xp
+
+
+def input_namespace(X):
+    """The namespace ``validate_data`` will put an input in (numpy unless dispatch is on).
+
+    Unlike :func:`namespace`, this follows scikit-learn's configuration at every
+    call: with dispatch off a torch tensor is validated into a numpy array.
+    """
+    if isinstance(X, np.ndarray):
+        return np
+    xp, _ = get_namespace(X)
     return np if _is_numpy_namespace(xp) else xp
+
+
+def device(array):
+    """The device of an array (the standard's ``array.device``; ``"cpu"`` for numpy)."""
+    return array.device
 
 
 def state_dtype(xp, array_device):

@@ -10,7 +10,15 @@ from sklearn.utils._param_validation import Interval
 from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import _check_sample_weight, check_is_fitted, validate_data
 
-from ._array_api import add_to_diagonal, cho_factor, cho_solve, labels_at, namespace, to_numpy
+from ._array_api import (
+    add_to_diagonal,
+    cho_factor,
+    cho_solve,
+    input_namespace,
+    labels_at,
+    namespace,
+    to_numpy,
+)
 from ._targets import cosine_logits, l2_rows, onehot_targets
 
 # Eq. 8: eps_stable = 1e-5 * Tr(R) / D.
@@ -124,7 +132,7 @@ class TaskSpecialistTeacher(ClassifierMixin, BaseEstimator):
         self : TaskSpecialistTeacher
             The fitted teacher.
         """
-        xp = namespace(X)
+        xp = input_namespace(X)
         X, y = validate_data(self, X, to_numpy(y), dtype=xp.float64)
         check_classification_targets(y)
         sample_weight = _check_sample_weight(
@@ -173,7 +181,7 @@ class TaskSpecialistTeacher(ClassifierMixin, BaseEstimator):
 
     def _logits(self, X, method):
         check_is_fitted(self)
-        X = validate_data(self, X, dtype=namespace(X).float64, reset=False)
+        X = validate_data(self, X, dtype=input_namespace(X).float64, reset=False)
         check_same_namespace(X, self, attribute="coef_", method=method)
         return cosine_logits(l2_rows(X), self.coef_, self.kappa)
 

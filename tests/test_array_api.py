@@ -172,6 +172,9 @@ def test_numpy_rows_for_a_torch_state_are_refused_even_without_dispatch():
         est = _run(ACILClassifier(), calls, NAMESPACES["torch-cpu"])
     with pytest.raises(ValueError, match="must use the same namespace"):
         est.predict(X_test)
+    # Without dispatch, scikit-learn's validation turns a tensor into numpy rows.
+    with pytest.raises(ValueError, match="array_api_dispatch=True"):
+        est.predict(torch.asarray(X_test))
     before = est._snapshot
     with pytest.raises(ValueError, match="must use the same namespace"):
         est.partial_fit(*calls[0][:2])

@@ -219,7 +219,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     ``dask_partial_fit`` and ``dask_unlearn`` need a numpy state and raise
     ValueError otherwise. ``pickle`` keeps the state in its namespace and on its
     device (torch saves a tensor with its device); ``skops`` files hold numpy
-    states only. The one-thread BLAS limits apply to numpy only. Rows of another
+    states only (skops cannot write a torch tensor). The one-thread BLAS limits apply to numpy only. Rows of another
     namespace than the state's (numpy rows for a torch state) raise ValueError.
 
     References

@@ -300,3 +300,22 @@ def test_a_reg_set_mid_stream_equals_the_numpy_path(solver):
         scores = est.decision_function(convert(X_test))
     assert _max_weight_difference(est, ref) <= PARITY_RTOL
     assert _relative(scores, ref.decision_function(X_test)) <= PARITY_RTOL
+
+
+@pytest.mark.parametrize("namespace", NAMESPACES)
+def test_auto_switches_form_as_on_numpy(namespace):
+    # Small calls that are each followed by a prediction move "auto" to the Woodbury form.
+    rng = np.random.default_rng(3)
+    X, y = rng.normal(size=(80, 64)), rng.integers(0, 5, 80)
+    calls = [(X[:40], y[:40], None)] + [(X[i : i + 2], y[i : i + 2], None) for i in range(40, 80, 2)]
+    predict_after = range(len(calls))
+    convert = NAMESPACES[namespace]
+    ref = _run(make_variant("hacil"), calls, np.asarray, predict_after)
+    with sklearn.config_context(array_api_dispatch=True):
+        est = _run(make_variant("hacil"), calls, convert, predict_after)
+        scores = est.decision_function(convert(X))
+    forms = [(s.precision is None, s.inverse is None) for s in est._snapshot.components]
+    assert forms == [(s.precision is None, s.inverse is None) for s in ref._snapshot.components]
+    assert forms == [(True, False)]
+    assert _max_weight_difference(est, ref) <= PARITY_RTOL
+    assert _relative(scores, ref.decision_function(X)) <= PARITY_RTOL

@@ -385,10 +385,12 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         if not reset:
             _check_state_namespace(self, self._snapshot, X, "partial_fit")
         check_call_targets(y)
+        # float64 first: a device without it is refused here, with its reason.
+        X = _as_state_dtype(X, xp)
         sample_weight = _check_sample_weight(
             sample_weight, X, dtype=xp.float64, ensure_non_negative=True
         )
-        return _as_state_dtype(X, xp), y, sample_weight
+        return X, y, sample_weight
 
     def _first_partition(self, student, sample_weight):
         """The frozen partition: the user's, or K-Means on the first call's student rows.

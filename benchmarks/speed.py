@@ -955,16 +955,7 @@ def main(argv=None):
     result["config"]["threads"] = args.threads
     if args.configs:
         memory = (*args.memory_config[0], args.memory_calls) if args.memory_calls else None
-        result["side_by_side"] = side_by_side(
-            configs=args.configs,
-            threads=args.thread_counts,
-            n_classes=args.classes,
-            rounds=args.rounds,
-            turn_rows=args.turn_rows,
-            gemm_size=args.gemm_size,
-            memory=memory,
-            progress=not args.no_progress,
-        )
+        result["side_by_side"] = side_by_side(**_side_by_side_options(args), memory=memory)
     text = render(result)
     print(text)
     (out / "speed.md").write_text(text + "\n", encoding="utf-8")
@@ -973,6 +964,19 @@ def main(argv=None):
     if missed:
         logger.warning("Performance targets missed (see the tables above): %s", "; ".join(missed))
     return 1 if (missed and args.strict) else 0
+
+
+def _side_by_side_options(args):
+    """The :func:`side_by_side` keyword arguments the command line sets."""
+    return dict(
+        configs=args.configs,
+        threads=args.thread_counts,
+        n_classes=args.classes,
+        rounds=args.rounds,
+        turn_rows=args.turn_rows,
+        gemm_size=args.gemm_size,
+        progress=not args.no_progress,
+    )
 
 
 def _cuda_run_problem(args):
@@ -1001,17 +1005,7 @@ def _cuda_run_problem(args):
 
 def _device_run(args, out, device):
     """The side-by-side comparison on a torch ``device``: report, ``speed-<device>.md`` and ``.json``."""
-    result = side_by_side(
-        configs=args.configs,
-        threads=args.thread_counts,
-        n_classes=args.classes,
-        rounds=args.rounds,
-        turn_rows=args.turn_rows,
-        gemm_size=args.gemm_size,
-        memory=None,
-        progress=not args.no_progress,
-        device=device,
-    )
+    result = side_by_side(**_side_by_side_options(args), memory=None, device=device)
     text = render_side_by_side(result)
     print(text)
     (out / f"speed-{device}.md").write_text(text + "\n", encoding="utf-8")

@@ -402,16 +402,12 @@ class MomentAligner(_SessionAlignerMixin):
     :class:`~sklearn.preprocessing.TargetEncoder`. Since a single call is its own
     reference, ``fit_transform(X)`` is ``X`` and equals ``fit(X).transform(X)``.
 
-    Array API: with ``sklearn.set_config(array_api_dispatch=True)`` the rows may
-    be any array-API array (torch tensors on any device, ``array_api_strict``).
-    The fitted arrays then live in the namespace and on the device of the first
-    call's rows, and the outputs come back there; later calls and ``transform``
-    must use the same namespace and device (a ``ValueError`` says so otherwise).
-    The statistics are float64 there too (float32 on a device without float64,
-    such as Apple's MPS). numpy rows run the same numpy code, dispatch or not.
-    pickle and joblib keep the arrays where they are; scikit-learn's
-    ``sklearn.utils._array_api.move_estimator_to(aligner, numpy, "cpu")`` (the
-    move its error message suggests) gives the numpy aligner, for skops say.
+    Array API: as for :class:`~sklearn_acil.SessionAligner`, with
+    ``sklearn.set_config(array_api_dispatch=True)`` the rows may be torch tensors
+    (any device) or ``array_api_strict`` arrays; the fitted arrays and the outputs
+    stay in the first call's namespace and on its device, in float64 (float32 on a
+    device without it), and later calls must use the same (a ``ValueError`` says
+    so otherwise).
 
     Examples
     --------
@@ -514,16 +510,12 @@ class AnalyticDomainAdapter(MomentAligner):
     C - 1, so ``P_geom`` is computed with one C x C solve (push-through
     identity) rather than a D x D inverse; the matrix is the same.
 
-    Array API: with ``sklearn.set_config(array_api_dispatch=True)`` the rows may
-    be any array-API array (torch tensors on any device, ``array_api_strict``).
-    The fitted arrays then live in the namespace and on the device of the first
-    call's rows, and the outputs come back there; later calls and ``transform``
-    must use the same namespace and device (a ``ValueError`` says so otherwise).
-    The statistics are float64 there too (float32 on a device without float64,
-    such as Apple's MPS). numpy rows run the same numpy code, dispatch or not.
-    pickle and joblib keep the arrays where they are; scikit-learn's
-    ``sklearn.utils._array_api.move_estimator_to(aligner, numpy, "cpu")`` (the
-    move its error message suggests) gives the numpy aligner, for skops say.
+    Array API: as for :class:`~sklearn_acil.SessionAligner`, with
+    ``sklearn.set_config(array_api_dispatch=True)`` the rows may be torch tensors
+    (any device) or ``array_api_strict`` arrays; the fitted arrays and the outputs
+    stay in the first call's namespace and on its device, in float64 (float32 on a
+    device without it), and later calls must use the same (a ``ValueError`` says
+    so otherwise).
     The labels may stay numpy (strings, say): they are sorted there, and only
     their integer codes move to the rows' device.
 

@@ -15,6 +15,7 @@ import importlib
 import inspect
 import json
 import logging
+import os
 import sys
 import time
 import warnings
@@ -200,6 +201,12 @@ def main(argv=None):
     """Print each estimator's result as it finishes, then the table; exit status 1 if any check failed."""
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    # sklearn's array-API checks need scipy's array API support, which scipy reads
+    # when it is first imported (as tests/conftest.py does for the test suite).
+    if "scipy" not in sys.modules:
+        os.environ.setdefault("SCIPY_ARRAY_API", "1")
+    elif os.environ.get("SCIPY_ARRAY_API") != "1":
+        logger.warning("scipy was imported without SCIPY_ARRAY_API=1: sklearn skips its array-API checks.")
     names = None if not args.estimators else [n.strip() for n in args.estimators.split(",") if n.strip()]
     packages = tuple(p.strip() for p in args.packages.split(",") if p.strip())
     if names == [] or not packages:

@@ -149,6 +149,27 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         stream has run. All give the same W to rounding.
     random_state : int, RandomState instance or None, default=None
         Seeds the K-Means partition (only used when ``n_components > 1``).
+    compute_dtype : {"float64", "float32"}, default="float64"
+        Precision of a call's big products. ``"float64"`` (the default) runs
+        everything in float64. ``"float32"`` runs the products of each
+        component's update on float32 copies of their operands: in the Cholesky
+        form the Gram product ``Z^T Z`` (and ``Z^T Y`` for dense, teacher,
+        targets; one-hot targets are sparse and stay float64); in the Woodbury
+        form ``Z K``, ``Z K Z^T``, ``L^{-1} Z K``, ``G^T G`` and the products of
+        the W update. Their results are cast to float64 and added into the
+        float64 R or K, Q and W: the state stays float64, the capacitance is
+        factored and W is solved (Cholesky form) in float64, and ``unlearn``,
+        ``merge``, ``select_reg``, the teacher (Eq. 7) and predictions compute in
+        float64. Each product then carries a float32 rounding error (about
+        ``1e-7`` relative) that does not build up in the state as it does in a
+        float32 recursion. Measured against the float64 closed form on
+        well-conditioned streams: about ``1e-6`` relative on W and on
+        ``decision_function`` (see ``tests/test_compute_dtype.py`` for the
+        tolerances tested), against ``1e-12`` for the default. The float32 Gram
+        product, its cast included, measured 1.5 to 1.7 times faster than float64
+        on one OpenBLAS thread at d = 384 to 1024; ``python -m benchmarks speed``
+        reports the predict-ready stream's speed with it. ``solver="auto"`` counts
+        float64 flops for either setting.
 
     Attributes
     ----------
@@ -268,6 +289,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         "projection": [HasMethods(["fit", "transform"]), None],
         "solver": [StrOptions({"auto", "cholesky", "woodbury"})],
         "random_state": ["random_state"],
+        "compute_dtype": [StrOptions({"float64", "float32"})],
     }
 
     def __init__(
@@ -287,6 +309,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         projection=None,
         solver="auto",
         random_state=None,
+        compute_dtype="float64",
     ):
         self.reg = reg
         self.targets = targets
@@ -303,6 +326,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         self.projection = projection
         self.solver = solver
         self.random_state = random_state
+        self.compute_dtype = compute_dtype
 
     @_fit_context(prefer_skip_nested_validation=False)
     def fit(self, X, y, sample_weight=None):

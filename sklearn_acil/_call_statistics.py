@@ -92,7 +92,8 @@ class CallModel:
     """The estimator's parameters and fitted maps, as one call's passes need them.
 
     ``classes`` is the label set after the call; ``projection`` and ``centers`` are
-    the fitted projection and frozen partition the call's student rows go through.
+    the fitted projection and frozen partition the call's student rows go through;
+    ``compute_dtype`` is the dtype of the component products (the state is float64).
     """
 
     classes: np.ndarray
@@ -106,6 +107,7 @@ class CallModel:
     kappa: float
     gmm_scaling: bool
     hinf_gamma: float | None
+    compute_dtype: str = "float64"
 
     @classmethod
     def for_call(cls, est, classes, projection, centers):
@@ -122,6 +124,7 @@ class CallModel:
             kappa=est.kappa,
             gmm_scaling=est.gmm_scaling,
             hinf_gamma=est.hinf_gamma,
+            compute_dtype=est.compute_dtype,
         )
 
     def student_rows(self, X):
@@ -293,19 +296,28 @@ class ComponentSums:
 
 @dataclass(frozen=True)
 class ComponentRows:
-    """Per component the weighted rows ``sqrt(w gamma_k) Z`` and targets ``sqrt(w gamma_k) Y``."""
+    """Per component the weighted rows ``sqrt(w gamma_k) Z`` and targets ``sqrt(w gamma_k) Y``.
+
+    ``compute_dtype`` is the dtype the call's products of these rows run in
+    (:func:`~._rls.gram`); their results, and the state, are float64. Removing
+    rows (:meth:`downdate`) computes in float64.
+    """
 
     rows: tuple
     targets: tuple
     class_mass: np.ndarray
     row_sum: np.ndarray
     weight: float
+    compute_dtype: str = "float64"
 
     def sums(self):
-        """The additive :class:`ComponentSums` of these rows."""
+        """The additive :class:`ComponentSums` of these rows (float64, products in ``compute_dtype``)."""
         return ComponentSums(
-            tuple(rows.T @ rows for rows in self.rows),
-            tuple(rows.T @ targets for rows, targets in zip(self.rows, self.targets)),
+            tuple(_rls.gram(rows, self.compute_dtype) for rows in self.rows),
+            tuple(
+                _rls.cross_product(rows, targets, self.compute_dtype)
+                for rows, targets in zip(self.rows, self.targets)
+            ),
             self.class_mass,
             self.rows[0].shape[0],
             self.row_sum,
@@ -314,7 +326,7 @@ class ComponentRows:
 
     def update(self, k, state, eta, solver, horizon=1):
         """Component ``k``'s state updated with these rows (Eq. 15 or Eq. 16)."""
-        return _rls.update_state(state, self.rows[k], self.targets[k], eta, solver, horizon)
+        return _rls.update_state(state, self.rows[k], self.targets[k], eta, solver, horizon, self.compute_dtype)
 
     def downdate(self, k, state, eta, reg, solver):
         """Component ``k``'s state without these rows: Eq. 15 or Eq. 16 backwards."""
@@ -352,6 +364,7 @@ def component_rows(model, student, targets, y_indices, sample_weight):
         class_mass,
         sample_weight @ student,
         float(xp.sum(sample_weight)),
+        model.compute_dtype,
     )
 
 

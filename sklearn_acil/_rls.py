@@ -19,6 +19,13 @@ when the stream predicts (:func:`choose_form`).
 Every function here is pure: it returns new arrays and never modifies its inputs, so
 that an estimator whose update fails half-way keeps its previous state. Row weights
 enter as ``sqrt(w) * X`` so that both forms see ``X^T diag(w) X``.
+
+The state is float64 (SPEC §2). A call's big products (the Gram product, or the
+Woodbury form's ``Z K``, ``Z K Z^T``, ``L^{-1} Z K`` and ``G^T G``) may run in
+float32 (``compute_dtype="float32"``): their results are cast to float64 and
+accumulated into the float64 R or K, Q and W, so rounding does not build up in the
+state as it does in a float32 recursion. The default, ``"float64"``, runs every
+product in float64.
 """
 
 import contextlib
@@ -137,6 +144,49 @@ def inverse_of(state):
     return _symmetric_inverse(state.precision)
 
 
+COMPUTE_DTYPES = ("float64", "float32")
+
+
+def in_compute_dtype(array, compute_dtype, xp=np):
+    """``array`` itself for ``"float64"``, else a float32 copy (the operand of a float32 product)."""
+    if compute_dtype == "float64":
+        return array
+    if xp is np:
+        return array.astype(np.float32)
+    return xp.astype(array, xp.float32)
+
+
+def _as_float64(array, xp=np):
+    """A product computed in the compute dtype, as float64 (``array`` itself if it is)."""
+    if xp is np:
+        return array.astype(np.float64, copy=False)
+    return xp.astype(array, xp.float64, copy=False)
+
+
+def gram(X, compute_dtype="float64"):
+    """``X^T X`` (d x d, float64) with the product in ``compute_dtype``.
+
+    numpy computes ``X.T @ X`` with a symmetric rank-k update (in float32 too),
+    which fills both triangles with the same numbers: the result is exactly
+    symmetric, and stays so through the cast to float64.
+    """
+    xp = namespace(X)
+    rows = in_compute_dtype(X, compute_dtype, xp)
+    return _as_float64(rows.T @ rows, xp)
+
+
+def cross_product(X, Y, compute_dtype="float64"):
+    """``X^T Y`` (d x C, float64), dense ``Y`` multiplied in ``compute_dtype``.
+
+    A scipy sparse ``Y`` (one-hot targets, B d flops) is always multiplied in
+    float64: its product is too cheap to gain from float32.
+    """
+    if compute_dtype == "float64" or sparse.issparse(Y):
+        return X.T @ Y
+    xp = namespace(X)
+    return _as_float64(in_compute_dtype(X, compute_dtype, xp).T @ in_compute_dtype(Y, compute_dtype, xp), xp)
+
+
 def weighted_rows(X, Y, sample_weight):
     """``sqrt(w) * X`` and ``sqrt(w) * Y``: the rows both forms accumulate.
 
@@ -167,23 +217,24 @@ def add_statistics(state, gram, cross, eta, form="cholesky"):
     return added
 
 
-def gram_update(state, X, Y, eta):
+def gram_update(state, X, Y, eta, compute_dtype="float64"):
     """Cholesky form of one call: ``R + eta X^T X`` and ``Q + X^T Y`` (Eq. 15).
 
     ``X`` (B x d) and ``Y`` (B x C) are already weighted by ``sqrt(w)``. The cost is
     the Gram product, B d^2 flops (numpy computes ``X.T @ X`` with a symmetric
-    rank-k update, so R stays exactly symmetric).
+    rank-k update, so R stays exactly symmetric). The products run in
+    ``compute_dtype`` (:func:`gram`, :func:`cross_product`); R and Q add in float64.
     """
     n_rows, d = X.shape
     with blas_threads(float(n_rows) * d * d, symmetric=True, xp=namespace(X)):
-        precision = X.T @ X
+        precision = gram(X, compute_dtype)
     if eta != 1.0:
         precision *= eta
     precision += precision_of(state)
-    return RLSState(precision=precision, inverse=None, cross=state.cross + X.T @ Y)
+    return RLSState(precision=precision, inverse=None, cross=state.cross + cross_product(X, Y, compute_dtype))
 
 
-def woodbury_update(state, X, Y, eta):
+def woodbury_update(state, X, Y, eta, compute_dtype="float64"):
     """Woodbury form of one call, the paper's Eq. 16, and W carried along if known.
 
     ``K <- K - eta K X^T (I_B + eta X K X^T)^{-1} X K`` and ``Q <- Q + X^T Y``, with
@@ -206,30 +257,41 @@ def woodbury_update(state, X, Y, eta):
     ``state.weights``, if known, is carried to the new state at O(dBC) instead of
     a d^2 C product: since ``K' Z^T = G^T L^{-1}``,
     ``W' = W + G^T L^{-1} (Y / sqrt(eta) - Z W)``.
+
+    With ``compute_dtype="float32"``, ``Z K``, ``Z K Z^T``, ``G``, ``G^T G`` and the
+    products of the W update run on float32 copies of ``Z``, ``K`` and the residual;
+    the capacitance is factored in float64 (B^3 / 3 flops, cheap at the B this
+    form is chosen for), the residual ``Y / sqrt(eta) - Z W`` is formed in float64,
+    and ``K - G^T G`` and ``W + ...`` are float64.
     """
     inverse = inverse_of(state)
     weights = state.weights
     n_rows, d = X.shape
     xp = namespace(X)
     scaled = X if eta == 1.0 else X * math.sqrt(eta)
+    computed = in_compute_dtype(scaled, compute_dtype, xp)
     with blas_threads(3.0 * n_rows * d * (d + n_rows), xp=xp):
-        z_k = scaled @ inverse
-        capacitance = add_to_diagonal(z_k @ scaled.T, 1.0, xp)
+        z_k = computed @ in_compute_dtype(inverse, compute_dtype, xp)
+        capacitance = add_to_diagonal(_as_float64(z_k @ computed.T, xp), 1.0, xp)
         factor = cholesky(capacitance, xp, overwrite=True)
-        solve = _lower_solver(factor, xp)
+        solve = _lower_solver(factor, xp, compute_dtype)
         gain = solve(z_k)
         updated = gain.T @ gain
         if xp is np:
-            np.subtract(inverse, updated, out=updated)
+            # In place when G^T G is float64; a float32 G^T G is cast in the ufunc's loop.
+            updated = np.subtract(inverse, updated, out=updated if updated.dtype == np.float64 else None)
         else:
-            updated = inverse - updated
+            updated = inverse - _as_float64(updated, xp)
         new_weights = None
         if weights is not None:
             targets = Y.toarray() if sparse.issparse(Y) else Y
             residual = targets * (1.0 / math.sqrt(eta))
             residual -= scaled @ weights
-            new_weights = weights + gain.T @ solve(residual)
-    return RLSState(precision=None, inverse=updated, cross=state.cross + X.T @ Y, weights=new_weights)
+            step = gain.T @ solve(in_compute_dtype(residual, compute_dtype, xp))
+            new_weights = weights + _as_float64(step, xp)
+    return RLSState(
+        precision=None, inverse=updated, cross=state.cross + cross_product(X, Y, compute_dtype), weights=new_weights
+    )
 
 
 # Up to this many rows a call's triangular solves multiply by the factor's explicit
@@ -238,17 +300,23 @@ def woodbury_update(state, X, Y, eta):
 EXPLICIT_FACTOR_INVERSE_ROWS = 256
 
 
-def _lower_solver(factor, xp=np):
-    """A function ``M -> L^{-1} M`` for the lower Cholesky factor ``L`` (B x B).
+def _lower_solver(factor, xp=np, compute_dtype="float64"):
+    """A function ``M -> L^{-1} M`` for the lower Cholesky factor ``L`` (B x B, float64).
 
-    On another namespace than numpy (``xp``), its own triangular solve.
+    On another namespace than numpy (``xp``), its own triangular solve. The
+    right-hand sides are in ``compute_dtype``, and so is ``L`` (or ``L^{-1}``)
+    when it is applied: the factor is float64, its application runs at the
+    products' precision.
     """
     if xp is not np:
+        factor = in_compute_dtype(factor, compute_dtype, xp)
         return lambda rhs: solve_triangular(factor, rhs, xp)
     if factor.shape[0] <= EXPLICIT_FACTOR_INVERSE_ROWS:
         factor_inverse, info = lapack.dtrtri(factor, lower=1)
         if info == 0:
+            factor_inverse = in_compute_dtype(factor_inverse, compute_dtype)
             return lambda rhs: factor_inverse @ rhs
+    factor = in_compute_dtype(factor, compute_dtype)
     return lambda rhs: linalg.solve_triangular(factor, rhs, lower=True, check_finite=False)
 
 
@@ -294,20 +362,21 @@ def choose_form(state, n_rows, solver, predicting=False, horizon=1):
     return min(costs, key=lambda form: costs[form] + conversion_cost(state, form) / horizon)
 
 
-def update_state(state, X, Y, eta, solver, horizon=1):
+def update_state(state, X, Y, eta, solver, horizon=1, compute_dtype="float64"):
     """One call's update in the form ``solver`` chooses (see :func:`choose_form`).
 
     A state that carries its W (``state.weights``: the estimator attaches it when a
     prediction used it since the last call) marks a predict-ready stream: the
     returned state then carries its own W too (the Woodbury form updates it, the
     Cholesky form solves it), so that the next prediction solves nothing.
-    ``horizon`` is passed to :func:`choose_form`.
+    ``horizon`` is passed to :func:`choose_form`; the call's products run in
+    ``compute_dtype`` (W, when solved, is solved in float64).
     """
     predicting = state.weights is not None
     form = choose_form(state, X.shape[0], solver, predicting, horizon)
     if form == "woodbury":
-        return woodbury_update(state, X, Y, eta)
-    updated = gram_update(state, X, Y, eta)
+        return woodbury_update(state, X, Y, eta, compute_dtype)
+    updated = gram_update(state, X, Y, eta, compute_dtype)
     if predicting:
         updated = dataclasses.replace(updated, weights=solve_weights(updated))
     return updated

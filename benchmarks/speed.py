@@ -19,7 +19,9 @@ The single-configuration table (:func:`measure`, SPEC §6):
 The side-by-side comparison with the public ACIL code's form (:func:`side_by_side`,
 SPEC §6 second round): at several (d, B) and thread counts, our ``auto``
 (``partial_fit`` only), our ``auto`` and ``woodbury`` predict-ready (``partial_fit``
-then a one-row ``decision_function``), and the public code's form re-implemented in
+then a one-row ``decision_function``), our ``auto`` predict-ready with
+``compute_dtype="float32"`` (float32 products, float64 state; compared with the
+public form in float32), and the public code's form re-implemented in
 torch (:class:`PublicRecursiveForm`, float64 and float32), contestants alternating
 turn by turn in one process, the GEMM rate measured in every round; the peak
 resident memory of each form over a stream, each in a fresh process.
@@ -360,11 +362,11 @@ class _Stream:
         return self._raw_tensors[dtype]
 
 
-def _ours(solver, predict_ready):
+def _ours(solver, predict_ready, compute_dtype="float64"):
     def make(stream, n_classes):
         from sklearn_acil import AnalyticClassifier
 
-        estimator = AnalyticClassifier(solver=solver, targets="onehot")
+        estimator = AnalyticClassifier(solver=solver, targets="onehot", compute_dtype=compute_dtype)
 
         def step(i):
             X, y = stream.raw(i)
@@ -372,6 +374,7 @@ def _ours(solver, predict_ready):
             if predict_ready:
                 estimator.decision_function(X[:1])
 
+        step.estimator = estimator  # what the contestant streams into, for inspection
         return step
 
     return make
@@ -395,7 +398,7 @@ def _public(dtype_name):
     return make
 
 
-def _ours_on_device(solver, predict_ready, dtype_name):
+def _ours_on_device(solver, predict_ready, dtype_name, compute_dtype="float64"):
     """Our estimator fed torch tensors on the stream's device (array_api_dispatch is on)."""
 
     def make(stream, n_classes):
@@ -403,7 +406,7 @@ def _ours_on_device(solver, predict_ready, dtype_name):
 
         from sklearn_acil import AnalyticClassifier
 
-        estimator = AnalyticClassifier(solver=solver, targets="onehot")
+        estimator = AnalyticClassifier(solver=solver, targets="onehot", compute_dtype=compute_dtype)
         items = stream.raw_tensors(getattr(torch, dtype_name))
 
         def step(i):
@@ -422,11 +425,16 @@ CONTESTANTS = {
     "ours auto": (_ours("auto", predict_ready=False), False),
     "ours auto, predict-ready": (_ours("auto", predict_ready=True), False),
     "ours woodbury, predict-ready": (_ours("woodbury", predict_ready=True), False),
+    "ours auto, predict-ready, float32 compute": (_ours("auto", predict_ready=True, compute_dtype="float32"), False),
     "public form float64": (_public("float64"), True),
     "public form float32": (_public("float32"), True),
 }
 OURS_READY, PUBLIC_F64, PUBLIC_F32 = "ours auto, predict-ready", "public form float64", "public form float32"
 OURS_READY_F32 = "ours auto, predict-ready, float32 input"
+# compute_dtype="float32": float32 products, float64 state. Its goal (issue 17) is
+# twice the public form's float32 rate.
+OURS_READY_F32_COMPUTE = "ours auto, predict-ready, float32 compute"
+F32_COMPUTE_GOAL = 2.0
 
 # The contestants of a run on a torch device (all need torch): every input is a
 # tensor on the device, ours with array_api_dispatch on. Ours keeps a float64
@@ -435,6 +443,10 @@ DEVICE_CONTESTANTS = {
     "ours auto": (_ours_on_device("auto", predict_ready=False, dtype_name="float64"), True),
     OURS_READY: (_ours_on_device("auto", predict_ready=True, dtype_name="float64"), True),
     OURS_READY_F32: (_ours_on_device("auto", predict_ready=True, dtype_name="float32"), True),
+    OURS_READY_F32_COMPUTE: (
+        _ours_on_device("auto", predict_ready=True, dtype_name="float64", compute_dtype="float32"),
+        True,
+    ),
     PUBLIC_F64: (_public("float64"), True),
     PUBLIC_F32: (_public("float32"), True),
 }
@@ -634,6 +646,10 @@ def _side_by_side_row(d, batch, n_threads, calls, best, rate):
             row[f"predict-ready / {public}"] = best[OURS_READY] / best[public]
     if OURS_READY_F32 in best:
         row[f"predict-ready float32 input / {PUBLIC_F32}"] = best[OURS_READY_F32] / best[PUBLIC_F32]
+    if OURS_READY_F32_COMPUTE in best:
+        row[f"float32 compute / {OURS_READY}"] = best[OURS_READY_F32_COMPUTE] / best[OURS_READY]
+        if PUBLIC_F32 in best:
+            row[f"predict-ready float32 compute / {PUBLIC_F32}"] = best[OURS_READY_F32_COMPUTE] / best[PUBLIC_F32]
     return row
 
 
@@ -767,6 +783,12 @@ def render_side_by_side(result):
             line["predict-ready / public f32 (goal >= 1)"] = _ratio_cell(r[f"predict-ready / {PUBLIC_F32}"], 1.0)
         if f"predict-ready float32 input / {PUBLIC_F32}" in r:
             line["predict-ready f32 input / public f32"] = f"{r[f'predict-ready float32 input / {PUBLIC_F32}']:.2f}"
+        if f"predict-ready float32 compute / {PUBLIC_F32}" in r:
+            line[f"predict-ready f32 compute / public f32 (goal >= {F32_COMPUTE_GOAL:g})"] = _ratio_cell(
+                r[f"predict-ready float32 compute / {PUBLIC_F32}"], F32_COMPUTE_GOAL
+            )
+        if f"float32 compute / {OURS_READY}" in r:
+            line["f32 compute / f64, predict-ready"] = f"{r[f'float32 compute / {OURS_READY}']:.2f}"
         goal = 0.8 if (r["d"], r["batch"]) == (384, 2048) else None
         line["auto / Gram bound (goal >= 0.8 at 384, 2048)"] = _bound_cell(r["auto / gram bound"], goal)
         ratios.append(line)
@@ -780,7 +802,8 @@ def render_side_by_side(result):
     lines = [
         f"Side by side with the public ACIL code's form ({where}C={c['n_classes']}, float64 state unless named; "
         f"fastest of {c['rounds']} alternating turns of about {c['turn_rows']} rows; "
-        "predict-ready = partial_fit, then decision_function on one row):",
+        "predict-ready = partial_fit, then decision_function on one row; float32 compute = "
+        "compute_dtype='float32', float32 products into the float64 state):",
         "",
         "Rows/s:",
         "",
@@ -1038,6 +1061,9 @@ def _missed_side_by_side(side):
             ratio = row.get(f"predict-ready / {public}")
             if ratio is not None and ratio < goal:
                 missed.append(f"{where}: predict-ready / {public} = {ratio:.2f} < {goal:g}")
+        ratio = row.get(f"predict-ready float32 compute / {PUBLIC_F32}")
+        if ratio is not None and ratio < F32_COMPUTE_GOAL:
+            missed.append(f"{where}: predict-ready float32 compute / {PUBLIC_F32} = {ratio:.2f} < {F32_COMPUTE_GOAL:g}")
         if (row["d"], row["batch"]) == (384, 2048) and not 0.8 <= row["auto / gram bound"] <= 1.0:
             missed.append(f"{where}: auto / Gram bound = {row['auto / gram bound']:.2f}")
     peaks = {m["contestant"]: m["peak_mb"] for m in side.get("memory") or []}

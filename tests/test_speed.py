@@ -10,6 +10,7 @@ from benchmarks.speed import (
     DEVICE_CONTESTANTS,
     OURS_READY,
     OURS_READY_F32,
+    OURS_READY_F32_COMPUTE,
     PUBLIC_F32,
     PUBLIC_F64,
     PublicRecursiveForm,
@@ -234,3 +235,41 @@ def test_device_run_on_torch_cpu_reports_every_contestant(tmp_path):
             row[f"{OURS_READY_F32} rows/s"] / row[f"{PUBLIC_F32} rows/s"]
         )
     assert "on cpu: every input a torch tensor there" in (tmp_path / "speed-cpu.md").read_text()
+
+
+def test_float32_compute_contestant_is_reported_against_the_public_float32_form(tiny_side_by_side):
+    assert OURS_READY_F32_COMPUTE in tiny_side_by_side["contestants"]
+    for row in tiny_side_by_side["rows"]:
+        assert row[f"{OURS_READY_F32_COMPUTE} rows/s"] > 0
+        assert row[f"float32 compute / {OURS_READY}"] == pytest.approx(
+            row[f"{OURS_READY_F32_COMPUTE} rows/s"] / row[f"{OURS_READY} rows/s"]
+        )
+        if PUBLIC_F32 in tiny_side_by_side["contestants"]:
+            assert row[f"predict-ready float32 compute / {PUBLIC_F32}"] == pytest.approx(
+                row[f"{OURS_READY_F32_COMPUTE} rows/s"] / row[f"{PUBLIC_F32} rows/s"]
+            )
+    text = render_side_by_side(tiny_side_by_side)
+    assert OURS_READY_F32_COMPUTE in text and "f32 compute / f64, predict-ready" in text
+
+
+def test_float32_compute_contestant_learns_in_float32_products():
+    stream = _Stream(8, 4, 3)
+    step = CONTESTANTS[OURS_READY_F32_COMPUTE][0](stream, 3)
+    estimator = step.estimator
+    assert estimator.compute_dtype == "float32" and estimator.solver == "auto"
+    for i in range(3):
+        step(i)
+    assert estimator.n_calls_ == 3
+
+
+def test_missed_targets_checks_the_float32_compute_goal():
+    row = {"d": 384, "batch": 32, "threads": 1, "auto / gram bound": 0.5}
+    row[f"predict-ready float32 compute / {PUBLIC_F32}"] = 1.5
+    assert missed_targets({"targets": {"auto_over_gram_bound": 0.9, "auto_over_naive": 50.0, "memory_growth": 0.0},
+                           "side_by_side": {"rows": [row]}}) == [
+        f"d=384 B=32 threads=1: predict-ready float32 compute / {PUBLIC_F32} = 1.50 < 2"
+    ]
+    row[f"predict-ready float32 compute / {PUBLIC_F32}"] = 2.5
+    text = render_side_by_side({"contestants": [], "rows": [{**row, "gram_bound_rows_per_s": 1.0}],
+                                "config": {"n_classes": 3, "rounds": 1, "turn_rows": 4}})
+    assert "2.50 (met)" in text

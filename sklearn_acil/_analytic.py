@@ -150,26 +150,30 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     random_state : int, RandomState instance or None, default=None
         Seeds the K-Means partition (only used when ``n_components > 1``).
     compute_dtype : {"float64", "float32"}, default="float64"
-        Precision of a call's big products. ``"float64"`` (the default) runs
-        everything in float64. ``"float32"`` runs the products of each
-        component's update on float32 copies of their operands: in the Cholesky
-        form the Gram product ``Z^T Z`` (and ``Z^T Y`` for dense, teacher,
-        targets; one-hot targets are sparse and stay float64); in the Woodbury
+        Precision of a call's big products. ``"float64"`` (the default) computes
+        everything in float64, exactly as without this parameter. ``"float32"``
+        runs the products of each component's update on float32 copies of their
+        operands: in the Cholesky form the Gram product ``Z^T Z`` (and ``Z^T Y``
+        for the teacher's dense targets; one-hot targets are sparse and stay
+        float64), also in the sums ``dask_partial_fit`` reduces; in the Woodbury
         form ``Z K``, ``Z K Z^T``, ``L^{-1} Z K``, ``G^T G`` and the products of
         the W update. Their results are cast to float64 and added into the
-        float64 R or K, Q and W: the state stays float64, the capacitance is
-        factored and W is solved (Cholesky form) in float64, and ``unlearn``,
-        ``merge``, ``select_reg``, the teacher (Eq. 7) and predictions compute in
-        float64. Each product then carries a float32 rounding error (about
-        ``1e-7`` relative) that does not build up in the state as it does in a
-        float32 recursion. Measured against the float64 closed form on
-        well-conditioned streams: about ``1e-6`` relative on W and on
-        ``decision_function`` (see ``tests/test_compute_dtype.py`` for the
-        tolerances tested), against ``1e-12`` for the default. The float32 Gram
-        product, its cast included, measured 1.5 to 1.7 times faster than float64
-        on one OpenBLAS thread at d = 384 to 1024; ``python -m benchmarks speed``
-        reports the predict-ready stream's speed with it. ``solver="auto"`` counts
-        float64 flops for either setting.
+        float64 R or K, Q and W, so the state stays float64 (and R or K exactly
+        symmetric) and the rounding does not build up as in a float32
+        recursion. The capacitance of the Woodbury form is factored and W is
+        solved (Cholesky form) in float64; ``unlearn``, ``merge``,
+        ``select_reg``, the call's teacher (Eq. 7) and predictions compute in
+        float64. Measured against the float64 closed form (joint ridge solve)
+        after 50 predict-ready calls at d = 384, C = 100: 1e-7 to 2e-7 relative
+        on W and on ``decision_function`` in the Cholesky form, 5e-7 to 8e-7 in
+        the Woodbury form at B = 32 to 256 and 8e-6 at B = 2048 (against 1e-14
+        in float64). On one OpenBLAS thread the float32 Gram product, its casts
+        included, ran 1.6 to 1.75 times faster than float64 at B = 256 to 2048
+        (1.15 at B = 32), and a whole predict-ready call of ``solver="auto"``
+        (validation, normalization and the float64 W solve included) 1.07 times
+        faster at d = 384, B = 32 to 1.2 times at d = 1024, B = 2048. Works on
+        array API inputs too (the products in float32 on the arrays' device).
+        ``solver="auto"`` chooses the form by float64 flop counts either way.
 
     Attributes
     ----------

@@ -74,6 +74,7 @@ CORE_ESTIMATORS = [
     AnalyticClassifier(),
     AnalyticClassifier(solver="woodbury"),
     AnalyticClassifier(solver="cholesky", targets="teacher"),
+    AnalyticClassifier(compute_dtype="float32", targets="teacher"),
     ACILClassifier(),
     UACILClassifier(),
     GMMACILClassifier(random_state=0),
@@ -83,7 +84,19 @@ CORE_ESTIMATORS = [
 ]
 
 
-@parametrize_with_checks(CORE_ESTIMATORS)
+def _core_expected_failures(estimator):
+    if getattr(estimator, "compute_dtype", "float64") == "float32":
+        return {
+            "check_sample_weight_equivalence_on_dense_data": (
+                "compute_dtype='float32' rounds each product in float32: weighted rows and "
+                "repeated rows then agree to float32 rounding (3e-5 relative on small "
+                "probabilities), not to the check's rtol=1e-7"
+            )
+        }
+    return {}
+
+
+@parametrize_with_checks(CORE_ESTIMATORS, expected_failed_checks=_core_expected_failures)
 def test_sklearn_compatible_estimator(estimator, check):
     check(estimator)
 

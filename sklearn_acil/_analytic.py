@@ -151,29 +151,28 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         Seeds the K-Means partition (only used when ``n_components > 1``).
     compute_dtype : {"float64", "float32"}, default="float64"
         Precision of a call's big products. ``"float64"`` (the default) computes
-        everything in float64, exactly as without this parameter. ``"float32"``
-        runs the products of each component's update on float32 copies of their
-        operands: in the Cholesky form the Gram product ``Z^T Z`` (and ``Z^T Y``
-        for the teacher's dense targets; one-hot targets are sparse and stay
-        float64), also in the sums ``dask_partial_fit`` reduces; in the Woodbury
-        form ``Z K``, ``Z K Z^T``, ``L^{-1} Z K``, ``G^T G`` and the products of
-        the W update. Their results are cast to float64 and added into the
-        float64 R or K, Q and W, so the state stays float64 (and R or K exactly
-        symmetric) and the rounding does not build up as in a float32
-        recursion. The capacitance of the Woodbury form is factored and W is
-        solved (Cholesky form) in float64; ``unlearn``, ``merge``,
-        ``select_reg``, the call's teacher (Eq. 7) and predictions compute in
-        float64. Measured against the float64 closed form (joint ridge solve)
-        after 50 predict-ready calls at d = 384, C = 100 (Gaussian classes): 6e-8
-        to 2e-7 relative on W and on ``decision_function`` in the Cholesky form
-        (2e-7 at d = 1024), 5e-7 to 8e-7 in the Woodbury form at B = 32 to 256
-        and 1.5e-6 at B = 2048 (8e-6 after 10 calls), against 1e-14 in float64. On one OpenBLAS thread the float32 Gram product, its casts
-        included, ran 1.6 to 1.75 times faster than float64 at B = 256 to 2048
+        everything in float64, exactly as without this parameter. ``"float32"`` runs the
+        products of each component's update on float32 copies of their operands: in the
+        Cholesky form the Gram product ``Z^T Z`` (and ``Z^T Y`` for the teacher's dense
+        targets; one-hot targets are sparse and stay float64), also in the sums
+        ``dask_partial_fit`` reduces; in the Woodbury form ``Z K``, ``Z K Z^T``,
+        ``L^{-1} Z K``, ``G^T G`` and the products of the W update. Their results are
+        cast to float64 and added into the float64 R or K, Q and W, so the state stays
+        float64 (and R or K exactly symmetric) and the rounding does not build up as in
+        a float32 recursion. The capacitance of the Woodbury form is factored and W is
+        solved (Cholesky form) in float64; ``unlearn``, ``merge``, ``select_reg``, the
+        call's teacher (Eq. 7) and predictions compute in float64. Measured against the
+        float64 closed form (joint ridge solve) after 50 predict-ready calls at d = 384,
+        C = 100 (Gaussian classes): 6e-8 to 2e-7 relative on W and on
+        ``decision_function`` in the Cholesky form (2e-7 at d = 1024), 5e-7 to 8e-7 in
+        the Woodbury form at B = 32 to 256 and 1.5e-6 at B = 2048 (8e-6 after 10 calls),
+        against 1e-14 in float64. On one OpenBLAS thread the float32 Gram product, its
+        casts included, ran 1.6 to 1.75 times faster than float64 at B = 256 to 2048
         (1.15 at B = 32), and a whole predict-ready call of ``solver="auto"``
-        (validation, normalization and the float64 W solve included) 1.07 times
-        faster at d = 384, B = 32 to 1.2 times at d = 1024, B = 2048. Works on
-        array API inputs too (the products in float32 on the arrays' device).
-        ``solver="auto"`` chooses the form by float64 flop counts either way.
+        (validation, normalization and the float64 W solve included) 1.07 times faster
+        at d = 384, B = 32 to 1.2 times at d = 1024, B = 2048. Works on array API inputs
+        too (the products in float32 on the arrays' device). ``solver="auto"`` chooses
+        the form by float64 flop counts either way.
 
     Attributes
     ----------
@@ -225,27 +224,26 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     not bit for bit.
 
     **Array API.** With ``sklearn.set_config(array_api_dispatch=True)`` (or inside
-    ``sklearn.config_context(array_api_dispatch=True)``), rows of an array API
-    namespace (torch tensors on any device, ``array_api_strict``) are learned in
-    that namespace and on that device: R or K, Q, W, the call's teacher, the
-    partition's centers, the responsibilities and the class masses live there,
-    and ``decision_function``, ``predict_proba``, ``predict_log_proba``,
-    ``novelty_score`` and ``predict`` return arrays there (``predict`` returns
-    numpy labels when they are not numbers: the array API has no strings). The
-    numbers are the numpy path's to rounding (1e-10 relative on W in float64,
-    every variant and solver). float32 rows are cast to float64 on their device
-    (the state is float64); a device without float64 (Apple MPS) is refused
-    with a ValueError. On the host stay the label set, the learned mask and the
-    call records, the first call's K-Means (see ``n_components``) and the
-    ``projection`` (a scikit-learn transformer, fitted and applied on a host
-    copy, its output moved back to the device). One-hot targets are a scipy
-    sparse array on numpy and dense elsewhere. ``select_reg`` and ``merge``
-    (estimators of one namespace and device) work; ``unlearn``,
-    ``dask_partial_fit`` and ``dask_unlearn`` need a numpy state and raise
-    ValueError otherwise. ``pickle`` keeps the state in its namespace and on its
-    device (torch saves a tensor with its device); ``skops`` files hold numpy
-    states only (skops cannot write a torch tensor). The one-thread BLAS limits apply to numpy only. Rows of another
-    namespace than the state's (numpy rows for a torch state) raise ValueError.
+    ``sklearn.config_context(array_api_dispatch=True)``), rows of an array API namespace
+    (torch tensors on any device, ``array_api_strict``) are learned in that namespace
+    and on that device: R or K, Q, W, the call's teacher, the partition's centers, the
+    responsibilities and the class masses live there, and ``decision_function``,
+    ``predict_proba``, ``predict_log_proba``, ``novelty_score`` and ``predict`` return
+    arrays there (``predict`` returns numpy labels when they are not numbers: the array
+    API has no strings). The numbers are the numpy path's to rounding (1e-10 relative on
+    W in float64, every variant and solver). float32 rows are cast to float64 on their
+    device (the state is float64); a device without float64 (Apple MPS) is refused with
+    a ValueError. On the host stay the label set, the learned mask and the call records,
+    the first call's K-Means (see ``n_components``) and the ``projection`` (a
+    scikit-learn transformer, fitted and applied on a host copy, its output moved back
+    to the device). One-hot targets are a scipy sparse array on numpy and dense
+    elsewhere. ``select_reg`` and ``merge`` (estimators of one namespace and device)
+    work; ``unlearn``, ``dask_partial_fit`` and ``dask_unlearn`` need a numpy state and
+    raise ValueError otherwise. ``pickle`` keeps the state in its namespace and on its
+    device (torch saves a tensor with its device); ``skops`` files hold numpy states
+    only (skops cannot write a torch tensor). The one-thread BLAS limits apply to numpy
+    only. Rows of another namespace than the state's (numpy rows for a torch state)
+    raise ValueError.
 
     References
     ----------

@@ -510,14 +510,9 @@ class AnalyticDomainAdapter(MomentAligner):
     C - 1, so ``P_geom`` is computed with one C x C solve (push-through
     identity) rather than a D x D inverse; the matrix is the same.
 
-    Array API: as for :class:`~sklearn_acil.SessionAligner`, with
-    ``sklearn.set_config(array_api_dispatch=True)`` the rows may be torch tensors
-    (any device) or ``array_api_strict`` arrays; the fitted arrays and the outputs
-    stay in the first call's namespace and on its device, in float64 (float32 on a
-    device without it), and later calls must use the same (a ``ValueError`` says
-    so otherwise).
-    The labels may stay numpy (strings, say): they are sorted there, and only
-    their integer codes move to the rows' device.
+    Array API: as for :class:`MomentAligner`. The labels may stay numpy
+    (strings, say): they are sorted there, and only their integer codes move to
+    the rows' device.
 
     Examples
     --------

@@ -22,6 +22,8 @@ from sklearn.utils.metadata_routing import (
 )
 from sklearn.utils.metaestimators import available_if
 
+from ._utils import restore_attributes
+
 __all__ = ["IncrementalPipeline", "make_incremental_pipeline"]
 
 # The verbs ``partial_fit`` routes to, per kind of intermediate step.
@@ -131,8 +133,7 @@ def _all_or_nothing():
                     else value
                     for name, value in attributes.items()
                 }
-            vars(step).clear()
-            vars(step).update(attributes)
+            restore_attributes(step, attributes)
         raise
 
 

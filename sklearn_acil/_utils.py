@@ -19,9 +19,24 @@ def rollback_on_error(estimator):
     try:
         yield
     except BaseException:
-        estimator.__dict__.clear()
-        estimator.__dict__.update(saved)
+        restore_attributes(estimator, saved)
         raise
+
+
+def restore_attributes(obj, saved):
+    """Put ``obj``'s attribute dict back to ``saved``, touching only what differs.
+
+    Attributes that still hold their saved object are left alone, changed ones
+    are rebound, added ones removed last: a reader in another thread (a
+    ``predict`` during a failed ``partial_fit``) never finds the dict emptied,
+    only the old or the new binding of each attribute.
+    """
+    current = vars(obj)
+    for name, value in saved.items():
+        if name not in current or current[name] is not value:
+            current[name] = value
+    for name in [name for name in current if name not in saved]:
+        del current[name]
 
 
 def grow_label_set(known, declared, y):

@@ -57,3 +57,20 @@ def test_check_call_targets_rejects_what_sklearn_rejects(y):
         check_classification_targets(y)
     with pytest.raises(ValueError):
         check_call_targets(y)
+
+
+def test_restore_attributes_rebinds_only_what_differs():
+    from types import SimpleNamespace
+
+    from sklearn_acil._utils import restore_attributes
+
+    kept, old, new = object(), object(), object()
+    obj = SimpleNamespace(kept=kept, changed=old, removed_by_call=1)
+    saved = dict(vars(obj))
+    obj.changed = new
+    obj.added_by_call = 2
+    del obj.removed_by_call
+    restore_attributes(obj, saved)
+    assert vars(obj) == saved
+    assert obj.kept is kept and obj.changed is old
+    assert list(vars(obj)) == ["kept", "changed", "removed_by_call"]

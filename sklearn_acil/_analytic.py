@@ -4,6 +4,7 @@ import inspect
 from numbers import Integral, Real
 
 import numpy as np
+from scipy.special import log_softmax, softmax
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context, clone
 from sklearn.metrics import accuracy_score
 from sklearn.utils._array_api import check_same_namespace
@@ -20,9 +21,7 @@ from ._array_api import (
     device,
     input_namespace,
     labels_at,
-    log_softmax,
     namespace,
-    softmax,
     state_dtype,
     to_namespace,
     to_numpy,
@@ -546,9 +545,9 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         learned = snapshot.learned_mask
         xp = namespace(logits)
         if xp is not np:
-            return softmax(_learned_or(logits, learned, -np.inf), xp)
+            return softmax(_learned_or(logits, learned, -np.inf), axis=1)
         proba = np.zeros_like(logits)
-        proba[:, learned] = softmax(logits[:, learned], np)
+        proba[:, learned] = softmax(logits[:, learned], axis=1)
         return proba
 
     def predict_log_proba(self, X):
@@ -568,9 +567,9 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         learned = snapshot.learned_mask
         xp = namespace(logits)
         if xp is not np:
-            return log_softmax(_learned_or(logits, learned, -np.inf), xp)
+            return log_softmax(_learned_or(logits, learned, -np.inf), axis=1)
         log_proba = np.full_like(logits, -np.inf)
-        log_proba[:, learned] = log_softmax(logits[:, learned], np)
+        log_proba[:, learned] = log_softmax(logits[:, learned], axis=1)
         return log_proba
 
     def unlearn(self, X, y, sample_weight=None):

@@ -6,17 +6,17 @@ The estimators accept any array API namespace scikit-learn dispatches to
 with :func:`namespace`; on numpy arrays it is the ``numpy`` module itself, so the
 numpy path runs exactly the numpy (and scipy) calls it ran before, with no wrapper
 in between. The few operations the standard lacks (Cholesky solves, triangular
-solves, an in-place diagonal update, softmax) are here, once: on numpy they are the
-scipy functions; on torch the torch ones (``torch.linalg.solve_triangular``,
+solves, an in-place diagonal update) are here, once: on numpy they are the scipy
+functions; on torch the torch ones (``torch.linalg.solve_triangular``,
 ``torch.cholesky_solve``), which run on the tensors' device; on any other namespace
 the standard's general ``xp.linalg.solve`` stands in for a triangular solve (same
-result to rounding, more flops).
+result to rounding, more flops). What scipy and scikit-learn already run on array
+API inputs (``scipy.special.softmax``, ``euclidean_distances``, ``normalize``; array
+API dispatch requires ``SCIPY_ARRAY_API=1``) is called directly.
 """
 
 import numpy as np
 from scipy import linalg
-from scipy.special import log_softmax as _np_log_softmax
-from scipy.special import softmax as _np_softmax
 from sklearn.utils._array_api import (
     _is_numpy_namespace,
     _is_xp_namespace,
@@ -168,22 +168,6 @@ def cho_solve(factor, rhs, xp):
         return torch.cholesky_solve(rhs, factor, upper=True)
     half = solve_triangular(factor, rhs, xp, lower=False, transposed=True)
     return solve_triangular(factor, half, xp, lower=False)
-
-
-def softmax(logits, xp, axis=1):
-    """``softmax`` along ``axis`` (scipy's on numpy)."""
-    if xp is np:
-        return _np_softmax(logits, axis=axis)
-    shifted = xp.exp(logits - xp.max(logits, axis=axis, keepdims=True))
-    return shifted / xp.sum(shifted, axis=axis, keepdims=True)
-
-
-def log_softmax(logits, xp, axis=1):
-    """``log_softmax`` along ``axis`` (scipy's on numpy)."""
-    if xp is np:
-        return _np_log_softmax(logits, axis=axis)
-    shifted = logits - xp.max(logits, axis=axis, keepdims=True)
-    return shifted - xp.log(xp.sum(xp.exp(shifted), axis=axis, keepdims=True))
 
 
 def place_columns(columns, positions, n_columns, xp):

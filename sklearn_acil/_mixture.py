@@ -16,7 +16,6 @@ from sklearn.metrics.pairwise import euclidean_distances
 from sklearn.utils import check_array
 
 from ._array_api import device, namespace
-from ._array_api import softmax as _softmax
 
 
 def fit_partition(X_normalized, n_components, sample_weight, random_state):
@@ -80,19 +79,11 @@ def partition_temperature(T_base, delta, n_components):
 def responsibilities(X_normalized, centers, temperature):
     """``gamma_k(x) = softmax_k(-||x - c_k||^2 / T)`` (n_samples x n_components).
 
-    On a namespace other than numpy, the squared distances are
-    ``||x||^2 - 2 x . c + ||c||^2`` (what ``euclidean_distances`` computes, clipped
-    at 0), in that namespace on its device.
+    In the rows' namespace and on their device (scikit-learn's
+    ``euclidean_distances`` and scipy's ``softmax`` follow array API inputs).
     """
-    xp = namespace(X_normalized)
-    if xp is not np:
-        if centers.shape[0] == 1:
-            return xp.ones((X_normalized.shape[0], 1), dtype=X_normalized.dtype, device=device(X_normalized))
-        distances = -2.0 * (X_normalized @ centers.T)
-        distances = distances + xp.sum(X_normalized * X_normalized, axis=1)[:, None]
-        distances = distances + xp.sum(centers * centers, axis=1)[None, :]
-        return _softmax(-xp.clip(distances, min=0.0) / temperature, xp)
     if centers.shape[0] == 1:
-        return np.ones((X_normalized.shape[0], 1))
+        xp = namespace(X_normalized)
+        return xp.ones((X_normalized.shape[0], 1), dtype=X_normalized.dtype, device=device(X_normalized))
     distances = euclidean_distances(X_normalized, centers, squared=True)
     return softmax(-distances / temperature, axis=1)

@@ -6,11 +6,11 @@ label set, of the classes a call's teacher was fitted on.
 
 import numpy as np
 from scipy import sparse
+from scipy.special import softmax
 from sklearn.preprocessing import normalize
 
 from ._array_api import device, namespace
 from ._array_api import place_columns as _place_columns
-from ._array_api import softmax as _softmax
 
 
 # Sums of squares in [_SAFE_SQUARES, inf) were computed without overflow and without
@@ -110,17 +110,13 @@ def mix_targets(scaled_logits, spread=None):
 
     ``Y = l1norm(0.6 softmax(S) + 0.2 softmax(S + spread) + 0.2 softmax(S - spread))``.
     """
-    xp = namespace(scaled_logits)
     if spread is None:
-        return _softmax(scaled_logits, xp)
+        return softmax(scaled_logits, axis=1)
     mixed = (
-        0.6 * _softmax(scaled_logits, xp)
-        + 0.2 * _softmax(scaled_logits + spread, xp)
-        + 0.2 * _softmax(scaled_logits - spread, xp)
+        0.6 * softmax(scaled_logits, axis=1)
+        + 0.2 * softmax(scaled_logits + spread, axis=1)
+        + 0.2 * softmax(scaled_logits - spread, axis=1)
     )
-    if xp is not np:
-        total = xp.sum(xp.abs(mixed), axis=1, keepdims=True)
-        return mixed / xp.where(total == 0.0, 1.0, total)
     return normalize(mixed, norm="l1", axis=1)
 
 

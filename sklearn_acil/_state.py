@@ -315,33 +315,19 @@ class AnalyticState:
         if logit_weights is None:
             logit_weights = self.logit_weights(reg)
         xp = namespace(student)
-        if xp is not np:
-            logits = sum(gamma[:, k : k + 1] * (student @ w) for k, w in enumerate(logit_weights))
-            learned = xp.asarray(self.learned_mask.copy(), device=device(student))
-            return xp.where(learned, logits * kappa, 0.0)
-        logits = np.zeros((student.shape[0], len(self.classes)))
-        for k, weights in enumerate(logit_weights):
-            logits += gamma[:, k : k + 1] * (student @ weights)
-        logits *= kappa
-        logits[:, ~self.learned_mask] = 0.0
-        return logits
+        logits = sum(gamma[:, k : k + 1] * (student @ w) for k, w in enumerate(logit_weights))
+        learned = self.learned_mask if xp is np else xp.asarray(self.learned_mask.copy(), device=device(student))
+        return xp.where(learned, logits * kappa, 0.0)
 
 
 def _shared_norm_columns(weights, class_mass):
     """``W_k[:, c] / n_c`` with the mass-weighted shared norms of :meth:`AnalyticState.logit_weights`."""
     xp = namespace(class_mass)
-    if xp is not np:
-        column_norms = xp.stack([xp.linalg.vector_norm(w, axis=0) for w in weights])
-        total_mass = xp.sum(class_mass, axis=0)
-        share = class_mass / xp.where(total_mass > 0, total_mass, 1.0)
-        shared_norms = xp.sum(share * column_norms, axis=0)
-        shared_norms = xp.where(shared_norms == 0.0, 1.0, shared_norms)
-        return tuple(w / shared_norms for w in weights)
-    column_norms = np.stack([np.linalg.norm(w, axis=0) for w in weights])
-    total_mass = class_mass.sum(axis=0)
-    share = class_mass / np.where(total_mass > 0, total_mass, 1.0)
-    shared_norms = (share * column_norms).sum(axis=0)
-    shared_norms[shared_norms == 0.0] = 1.0
+    column_norms = xp.stack([xp.linalg.vector_norm(w, axis=0) for w in weights])
+    total_mass = xp.sum(class_mass, axis=0)
+    share = class_mass / xp.where(total_mass > 0, total_mass, 1.0)
+    shared_norms = xp.sum(share * column_norms, axis=0)
+    shared_norms = xp.where(shared_norms == 0.0, 1.0, shared_norms)
     return tuple(w / shared_norms for w in weights)
 
 

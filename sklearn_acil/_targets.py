@@ -70,10 +70,6 @@ def cosine_logits(X_normalized, weights, kappa):
     ``X_normalized`` has unit rows. A column of ``weights`` that is exactly zero
     (a class never learned) stays zero, so its logit is 0.
     """
-    xp = namespace(weights)
-    if xp is not np:
-        norms = xp.linalg.vector_norm(weights, axis=0)
-        return kappa * (X_normalized @ (weights / xp.where(norms == 0.0, 1.0, norms)))
     return kappa * (X_normalized @ normalize(weights, norm="l2", axis=0))
 
 

@@ -78,7 +78,6 @@ Helpers for subclasses: :func:`masked_logits`, :func:`masked_cross_entropy`,
 """
 
 import copy
-import math
 import numbers
 from contextlib import contextmanager
 

@@ -21,6 +21,7 @@ from ._array_api import (
     device,
     input_namespace,
     labels_at,
+    mask_like,
     namespace,
     state_dtype,
     to_namespace,
@@ -819,11 +820,7 @@ def _check_numpy_state(est, method):
 
 def _learned_or(logits, learned_mask, fill):
     """``logits`` where the class is learned, ``fill`` elsewhere (a new array)."""
-    xp = namespace(logits)
-    if xp is np:
-        return np.where(learned_mask, logits, fill)
-    # A copy: the snapshot's mask is read-only, which torch warns about.
-    return xp.where(xp.asarray(learned_mask.copy(), device=device(logits)), logits, fill)
+    return namespace(logits).where(mask_like(learned_mask, logits), logits, fill)
 
 
 def _learned_argmax(logits, learned_mask):

@@ -109,6 +109,18 @@ def to_namespace(array, xp, array_device):
     return move_to(array, xp=xp, device=array_device)
 
 
+def mask_like(mask, like):
+    """A host boolean ``mask`` in the namespace and on the device of ``like``.
+
+    ``mask`` itself for numpy; elsewhere a copy moved there (a snapshot's masks
+    are read-only, which torch warns about when it wraps them).
+    """
+    xp = namespace(like)
+    if xp is np:
+        return mask
+    return xp.asarray(mask.copy(), device=device(like))
+
+
 def _is_torch(xp):
     return _is_xp_namespace(xp, "torch")
 

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from . import _posterior, _rls
-from ._array_api import device, namespace, place_columns
+from ._array_api import device, mask_like, namespace, place_columns
 
 
 def _read_only(array):
@@ -314,10 +314,8 @@ class AnalyticState:
         """
         if logit_weights is None:
             logit_weights = self.logit_weights(reg)
-        xp = namespace(student)
         logits = sum(gamma[:, k : k + 1] * (student @ w) for k, w in enumerate(logit_weights))
-        learned = self.learned_mask if xp is np else xp.asarray(self.learned_mask.copy(), device=device(student))
-        return xp.where(learned, logits * kappa, 0.0)
+        return namespace(student).where(mask_like(self.learned_mask, student), logits * kappa, 0.0)
 
 
 def _shared_norm_columns(weights, class_mass):

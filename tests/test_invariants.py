@@ -15,7 +15,6 @@ from sklearn.random_projection import GaussianRandomProjection
 from sklearn_acil import (
     VARIANT_NAMES,
     ACILClassifier,
-    AnalyticClassifier,
     TaskSpecialistTeacher,
     make_variant,
 )

@@ -43,3 +43,30 @@ def task1_accuracy_after_each_task(clf, seed=0):
         clf.partial_fit(X[rows], y[rows], classes=np.arange(12))
         accuracies.append(clf.score(X_test[first], y_test[first]))
     return accuracies
+
+
+def check_learns_at_any_input_scale(make, X, y, min_score):
+    """A baseline with its default input scaling learns two tasks at any input scale.
+
+    ``make(**params)`` builds a small estimator. Its inputs are divided by the
+    first call's RMS, so rows 1e5 times larger give the same network up to
+    rounding, and it scores above ``min_score``; without the scaling
+    (``scale_inputs=False``), plain SGD on rows a thousand times larger than unit
+    variance diverges, and the failed first call leaves the estimator unfitted.
+    """
+    import pytest
+
+    first, second = y < 4, y >= 4
+
+    def two_tasks(clf, scale):
+        clf.partial_fit(X[first] * scale, y[first], classes=np.arange(8))
+        return clf.partial_fit(X[second] * scale, y[second])
+
+    unit = two_tasks(make(), 1.0)
+    large = two_tasks(make(), 1e5)
+    np.testing.assert_allclose(large.predict_proba(X * 1e5), unit.predict_proba(X), atol=1e-4)
+    assert unit.score(X, y) > min_score
+    raw = make(scale_inputs=False)
+    with pytest.raises(FloatingPointError, match="input scale"):
+        two_tasks(raw, 1e3)
+    assert not hasattr(raw, "classes_")

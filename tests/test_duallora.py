@@ -15,6 +15,7 @@ from baselines.duallora import (
 )
 
 from _check_instances import DUALLORA_SMALL
+from _streams import check_learns_at_any_input_scale
 
 
 def small(**params):
@@ -172,19 +173,4 @@ def test_pickle_mid_stream_continues_identically():
 
 def test_input_scaling_lets_the_defaults_learn_at_any_input_scale():
     X, y = stream()
-    first, second = y < 4, y >= 4
-
-    def two_tasks(clf, scale):
-        clf.partial_fit(X[first] * scale, y[first], classes=np.arange(8))
-        return clf.partial_fit(X[second] * scale, y[second])
-
-    unit = two_tasks(small(), 1.0)
-    large = two_tasks(small(), 1e5)
-    # Inputs are divided by the first call's RMS: the same network up to rounding.
-    np.testing.assert_allclose(large.predict_proba(X * 1e5), unit.predict_proba(X), atol=1e-4)
-    assert unit.score(X, y) > 0.8
-    # The cause: plain SGD on raw rows a thousand times larger than unit variance.
-    raw = small(scale_inputs=False)
-    with pytest.raises(FloatingPointError, match="input scale"):
-        two_tasks(raw, 1e3)
-    assert not hasattr(raw, "classes_")
+    check_learns_at_any_input_scale(small, X, y, min_score=0.8)

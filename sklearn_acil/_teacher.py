@@ -3,7 +3,6 @@
 from numbers import Real
 
 import numpy as np
-from scipy import linalg
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
 from sklearn.utils._array_api import check_same_namespace
 from sklearn.utils._param_validation import Interval
@@ -44,16 +43,10 @@ def solve_teacher(gram, cross, reg):
     ``eps_stable = 1e-5 * Tr(R) / D``.
     """
     xp = namespace(gram)
-    if xp is not np:
-        precision = add_to_diagonal(gram + 0.0, reg, xp)
-        eps_stable = _STABILITY * xp.sum(xp.linalg.diagonal(precision)) / precision.shape[0]
-        precision = add_to_diagonal(precision, eps_stable, xp)
-        return cho_solve(cho_factor(precision, xp), cross, xp)
-    precision = gram + reg * np.eye(gram.shape[0])
-    eps_stable = _STABILITY * np.trace(precision) / precision.shape[0]
-    precision.flat[:: precision.shape[0] + 1] += eps_stable
-    factor = linalg.cho_factor(precision, check_finite=False)
-    return linalg.cho_solve(factor, cross, check_finite=False)
+    precision = add_to_diagonal(gram + 0.0, reg, xp)
+    eps_stable = _STABILITY * xp.sum(xp.linalg.diagonal(precision)) / precision.shape[0]
+    precision = add_to_diagonal(precision, eps_stable, xp)
+    return cho_solve(cho_factor(precision, xp), cross, xp)
 
 
 def teacher_weights(X_normalized, targets, sample_weight, reg):

@@ -493,7 +493,7 @@ def remove(previous, model, call, solver):
         state = call.downdate(k, state, eta, previous.reg, solver)
         cross = state.cross.copy()
         cross[:, ~learned] = 0.0
-        components.append(_rls.RLSState(precision=state.precision, inverse=state.inverse, cross=cross))
+        components.append(state.replaced(cross=cross))
     kept = np.ones(len(previous.call_etas), dtype=bool)
     if match is not None:
         kept[match] = False

@@ -29,13 +29,11 @@ product in float64.
 """
 
 import contextlib
-import dataclasses
+import functools
 import math
-from dataclasses import dataclass
-
 import numpy as np
 from scipy import linalg, sparse
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 from threadpoolctl import ThreadpoolController
 
 from ._array_api import (
@@ -86,23 +84,90 @@ def blas_threads(flops, symmetric=False, xp=np):
     return _controller.limit(limits=1, user_api="blas")
 
 
-@dataclass(frozen=True)
 class RLSState:
     """Sufficient statistics of one analytic component.
 
     At most one of ``precision`` (R) and ``inverse`` (K = R^{-1}) is None; when
     both are set they describe the same matrix. ``weights`` is ``W = R^{-1} Q`` when
     the update that made the state computed it (a predict-ready stream), else None.
+    A state is never modified once made.
+
+    K may be given with only its lower triangle up to date (``inverse_lower``: what
+    :func:`woodbury_update` computes, without mirroring the triangle, since its next
+    call reads that triangle only). ``inverse`` is then the full symmetric matrix,
+    mirrored from it on first use and kept; ``has_inverse`` asks whether K is
+    stored without making it. Pickles hold the triangle once.
     """
 
-    precision: np.ndarray | None
-    inverse: np.ndarray | None
-    cross: np.ndarray
-    weights: np.ndarray | None = None
+    def __init__(self, precision, inverse, cross, weights=None, inverse_lower=None):
+        self.precision = precision
+        self.cross = cross
+        self.weights = weights
+        if inverse is not None:
+            # In the instance dict: a plain attribute from then on, not the mirroring property.
+            self.inverse = inverse
+        self.inverse_lower = inverse if inverse_lower is None else inverse_lower
+
+    @functools.cached_property
+    def inverse(self):
+        if self.inverse_lower is None:
+            return None
+        full = _mirror_lower(self.inverse_lower.copy())
+        full.setflags(write=self.inverse_lower.flags.writeable)
+        return full
+
+    @property
+    def has_inverse(self):
+        return self.inverse_lower is not None
 
     @property
     def n_features(self):
         return self.cross.shape[0]
+
+    def arrays(self):
+        """The arrays this state holds (a K mirrored from its triangle included, if made)."""
+        stored = (self.precision, self.inverse_lower, self.__dict__.get("inverse"), self.cross, self.weights)
+        return [array for array in stored if array is not None]
+
+    def replaced(self, cross=None, weights=None):
+        """The same R and K (as stored) with another Q, or W (None: this state's)."""
+        return RLSState(
+            self.precision,
+            self.__dict__.get("inverse"),
+            self.cross if cross is None else cross,
+            self.weights if weights is None else weights,
+            inverse_lower=self.inverse_lower,
+        )
+
+    @property
+    def _full_inverse_given(self):
+        return self.__dict__.get("inverse") is self.inverse_lower
+
+    def __getstate__(self):
+        return {
+            "precision": self.precision,
+            "inverse_lower": self.inverse_lower,
+            "lower_only": not self._full_inverse_given,
+            "cross": self.cross,
+            "weights": self.weights,
+        }
+
+    def __setstate__(self, state):
+        if "inverse_lower" not in state:
+            # The layout before K could be stored as a triangle: a full K or None.
+            state = {**state, "inverse_lower": state.get("inverse"), "lower_only": False}
+        lower_only = state["lower_only"]
+        self.__init__(
+            state["precision"],
+            None if lower_only else state["inverse_lower"],
+            state["cross"],
+            state.get("weights"),
+            inverse_lower=state["inverse_lower"],
+        )
+
+    def __repr__(self):
+        stored = [name for name in ("precision", "inverse_lower", "weights") if getattr(self, name) is not None]
+        return f"RLSState(n_features={self.n_features}, n_classes={self.cross.shape[1]}, stored={stored})"
 
 
 def initial_state(n_features, n_classes, reg, form, xp=np, device=None):
@@ -139,7 +204,7 @@ def precision_of(state):
 
 def inverse_of(state):
     """K = R^{-1} of a state, computed from R if only R is stored."""
-    if state.inverse is not None:
+    if state.has_inverse:
         return state.inverse
     return _symmetric_inverse(state.precision)
 
@@ -241,14 +306,17 @@ def woodbury_update(state, X, Y, eta, compute_dtype="float64"):
     ``X`` (B x d) and ``Y`` (B x C) already weighted by ``sqrt(w)``. With
     ``Z = sqrt(eta) X`` and the capacitance ``I + Z K Z^T = L L^T`` (one Cholesky
     factor, no B x B inverse), ``G = L^{-1} Z K`` gives the update as the symmetric
-    product ``K - G^T G``: numpy computes ``G.T @ G`` with a symmetric rank-k update
-    that fills both triangles with the same numbers, so K stays exactly symmetric
-    without a symmetrizing pass. Cost: ``Z K`` (2 B d^2), ``Z K Z^T`` (2 B^2 d),
-    ``G`` (B^2 d), ``G^T G`` (B d^2).
+    product ``K - G^T G``. Cost: ``Z K`` (2 B d^2), ``Z K Z^T`` (2 B^2 d), ``G``
+    (B^2 d), ``G^T G`` (B d^2).
 
-    ``Z K`` is computed rather than ``K Z^T`` (its transpose, K being symmetric):
-    OpenBLAS forms the row-major B x d product about twice as fast at small B. For
-    ``B <= EXPLICIT_FACTOR_INVERSE_ROWS`` the triangular solves go through the
+    On numpy both d x d products are BLAS's symmetric ones on K's lower triangle
+    (:func:`_rows_times_symmetric`, :func:`_minus_gram_of_rows`), and the new K is
+    stored as its lower triangle (``inverse_lower``): the next call reads no more,
+    and mirroring the triangle, a transposed copy of d^2 / 2 numbers, costs a
+    tenth of a call at d = 384, B = 32. ``inverse`` mirrors it when something else
+    asks for the full K. Other namespaces update the full, exactly symmetric K.
+
+    For ``B <= EXPLICIT_FACTOR_INVERSE_ROWS`` the triangular solves go through the
     explicit ``L^{-1}`` (B^3 / 3 flops, then products), which OpenBLAS runs several
     times faster than its triangular solve of a small system; ``L`` is the factor
     of ``I + Z K Z^T``, whose eigenvalues are at least 1, so its inverse is as
@@ -264,34 +332,92 @@ def woodbury_update(state, X, Y, eta, compute_dtype="float64"):
     form is chosen for), the residual ``Y / sqrt(eta) - Z W`` is formed in float64,
     and ``K - G^T G`` and ``W + ...`` are float64.
     """
-    inverse = inverse_of(state)
     weights = state.weights
     n_rows, d = X.shape
     xp = namespace(X)
+    # On numpy K's lower triangle is all this update reads and writes.
+    inverse = state.inverse_lower if xp is np and state.has_inverse else inverse_of(state)
     scaled = X if eta == 1.0 else X * math.sqrt(eta)
     computed = in_compute_dtype(scaled, compute_dtype, xp)
     with blas_threads(3.0 * n_rows * d * (d + n_rows), xp=xp):
-        z_k = computed @ in_compute_dtype(inverse, compute_dtype, xp)
+        z_k = _rows_times_symmetric(computed, in_compute_dtype(inverse, compute_dtype, xp), xp)
         capacitance = add_to_diagonal(_as_float64(z_k @ computed.T, xp), 1.0, xp)
         factor = cholesky(capacitance, xp, overwrite=True)
         solve = _lower_solver(factor, xp, compute_dtype)
         gain = solve(z_k)
-        updated = gain.T @ gain
-        if xp is np:
-            # In place when G^T G is float64; a float32 G^T G is cast in the ufunc's loop.
-            updated = np.subtract(inverse, updated, out=updated if updated.dtype == np.float64 else None)
-        else:
-            updated = inverse - _as_float64(updated, xp)
+        updated = _minus_gram_of_rows(inverse, gain, xp)
         new_weights = None
+        cross_dtype = compute_dtype
         if weights is not None:
-            targets = Y.toarray() if sparse.issparse(Y) else Y
-            residual = targets * (1.0 / math.sqrt(eta))
+            # Y dense for the residual; X^T Y then multiplies it too (2 B d C flops
+            # in one product beat scipy's sparse product, ~2x slower at B = 32),
+            # in float64 as the sparse product would be.
+            if sparse.issparse(Y):
+                Y, cross_dtype = Y.toarray(), "float64"
+            residual = Y * (1.0 / math.sqrt(eta))
             residual -= scaled @ weights
             step = gain.T @ solve(in_compute_dtype(residual, compute_dtype, xp))
             new_weights = weights + _as_float64(step, xp)
-    return RLSState(
-        precision=None, inverse=updated, cross=state.cross + cross_product(X, Y, compute_dtype), weights=new_weights
-    )
+    cross = state.cross + cross_product(X, Y, cross_dtype)
+    if xp is np:
+        return RLSState(precision=None, inverse=None, cross=cross, weights=new_weights, inverse_lower=updated)
+    return RLSState(precision=None, inverse=updated, cross=cross, weights=new_weights)
+
+
+def _rows_times_symmetric(rows, matrix, xp=np):
+    """``rows @ matrix`` (B x d) for a symmetric ``matrix`` of which only the lower triangle is read on numpy.
+
+    On numpy BLAS's symmetric product (``?symm``, as fast as a general one) forms
+    ``matrix rows^T``; ``matrix.T`` and ``rows.T`` are Fortran-ordered views, so
+    no operand is copied, and the result's transpose is the C-ordered product.
+    """
+    if xp is not np:
+        return rows @ matrix
+    symm = blas.dsymm if rows.dtype == np.float64 else blas.ssymm
+    return symm(1.0, matrix.T, rows.T, lower=0).T
+
+
+def _minus_gram_of_rows(matrix, rows, xp=np):
+    """``matrix - rows^T rows`` for a symmetric ``matrix`` (d x d, float64), as a new array.
+
+    On numpy only lower triangles are read and computed: BLAS's symmetric
+    rank-k update (``?syrk``, B d^2 flops, half a general product's) runs in
+    place in a copy of ``matrix`` for float64 ``rows`` (a float32 ``rows^T rows``
+    is subtracted in float64); the result's upper triangle is left stale (see
+    :class:`RLSState`). Other namespaces subtract their ``rows.T @ rows``, which
+    is exactly symmetric.
+    """
+    if xp is not np:
+        return matrix - _as_float64(rows.T @ rows, xp)
+    # rows.T is Fortran-ordered (d x B), so ?syrk takes it without a copy; its
+    # "upper" triangle of the Fortran-ordered matrix.T is the row-major lower one.
+    if rows.dtype == np.float64:
+        return blas.dsyrk(-1.0, rows.T, beta=1.0, c=matrix.copy().T, lower=0, overwrite_c=1).T
+    return matrix - blas.ssyrk(1.0, rows.T, lower=0).T
+
+
+def _mirror_lower(matrix, block=32):
+    """Copy the lower triangle of a square array over its upper one, in place; returns it.
+
+    By blocks of ``block`` rows: each block of the lower triangle is copied,
+    transposed, onto its mirror image, so that the copy reads and writes memory
+    in runs (about 55 us at d = 384, against 130 us for ``np.triu`` alone).
+    """
+    size = matrix.shape[0]
+    for start in range(0, size, block):
+        stop = min(start + block, size)
+        matrix[start:stop, stop:] = matrix[stop:, start:stop].T
+        diagonal = matrix[start:stop, start:stop]
+        np.copyto(diagonal, diagonal.T, where=_strict_upper(stop - start))
+    return matrix
+
+
+@functools.lru_cache(maxsize=8)
+def _strict_upper(size):
+    """The mask of a ``size`` x ``size`` array's strict upper triangle (read-only, shared)."""
+    mask = np.triu(np.ones((size, size), dtype=bool), 1)
+    mask.flags.writeable = False
+    return mask
 
 
 # Up to this many rows a call's triangular solves multiply by the factor's explicit
@@ -341,8 +467,8 @@ def update_costs(state, n_rows, predicting=False):
 
 def conversion_cost(state, form):
     """Flops to get the matrix ``form`` stores from ``state``: 0, or a d x d inversion."""
-    stored = state.inverse if form == "woodbury" else state.precision
-    return 0.0 if stored is not None else float(state.n_features) ** 3
+    stored = state.has_inverse if form == "woodbury" else state.precision is not None
+    return 0.0 if stored else float(state.n_features) ** 3
 
 
 def choose_form(state, n_rows, solver, predicting=False, horizon=1):
@@ -378,7 +504,7 @@ def update_state(state, X, Y, eta, solver, horizon=1, compute_dtype="float64"):
         return woodbury_update(state, X, Y, eta, compute_dtype)
     updated = gram_update(state, X, Y, eta, compute_dtype)
     if predicting:
-        updated = dataclasses.replace(updated, weights=solve_weights(updated))
+        updated = updated.replaced(weights=solve_weights(updated))
     return updated
 
 
@@ -388,8 +514,10 @@ def solve_weights(state):
         return state.weights
     d, c = state.cross.shape
     xp = namespace(state.cross)
-    if state.inverse is not None:
+    if state.has_inverse:
         with blas_threads(2.0 * d * d * c, xp=xp):
+            if xp is np:
+                return _rows_times_symmetric(state.cross.T, state.inverse_lower).T
             return state.inverse @ state.cross
     with blas_threads(d**3 / 3.0 + 2.0 * d * d * c, symmetric=True, xp=xp):
         return cho_solve(cho_factor(state.precision, xp), state.cross, xp)
@@ -407,7 +535,7 @@ def reindex_classes(state, positions, n_classes):
     weights = None
     if state.weights is not None:
         weights = place_columns(state.weights, positions, n_classes, xp)
-    return RLSState(precision=state.precision, inverse=state.inverse, cross=cross, weights=weights)
+    return state.replaced(cross=cross, weights=weights)
 
 
 def merge_states(first, second, reg, form):

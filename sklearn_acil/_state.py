@@ -86,7 +86,7 @@ def appended_record(records, eta, fingerprint):
 
 
 def _freeze_component(state):
-    for array in (state.precision, state.inverse, state.cross, state.weights):
+    for array in state.arrays():
         if isinstance(array, np.ndarray):
             array.setflags(write=False)
     return state
@@ -205,7 +205,7 @@ class AnalyticState:
         components = self.components
         solved = self.solved.get(_cache_key("weights", self.reg))
         if solved is not None:
-            components = tuple(replace(s, weights=w) for s, w in zip(components, solved))
+            components = tuple(s.replaced(weights=w) for s, w in zip(components, solved))
         components = tuple(_rls.reindex_classes(s, positions, len(classes)) for s in components)
         return components, class_mass, learned
 
@@ -220,7 +220,7 @@ class AnalyticState:
         components = tuple(
             _rls.RLSState(
                 precision=None if s.precision is None else _posterior.shift_precision(s.precision, self.reg, reg),
-                inverse=None if s.inverse is None else _posterior.shift_inverse(s.inverse, self.reg, reg),
+                inverse=_posterior.shift_inverse(s.inverse, self.reg, reg) if s.has_inverse else None,
                 cross=s.cross,
             )
             for s in self.components

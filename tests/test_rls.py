@@ -1,6 +1,7 @@
 """The recursive least-squares state (Eq. 15-16): each form against the closed form and each other."""
 
-import dataclasses
+
+import pickle
 
 import numpy as np
 import pytest
@@ -109,12 +110,55 @@ def test_woodbury_state_stays_exactly_symmetric():
     assert np.array_equal(state.inverse, state.inverse.T)
 
 
+def test_woodbury_stores_the_lower_triangle_and_mirrors_it_once():
+    X, Y = _rows(11, 40)
+    state = _rls.woodbury_update(_rls.initial_state(12, 5, reg=0.1, form="woodbury"), X[:20], Y[:20], 1.0)
+    state = _rls.woodbury_update(state, X[20:], Y[20:], 0.96)
+    lower = state.inverse_lower
+    closed_form = np.linalg.inv(0.1 * np.eye(12) + X[:20].T @ X[:20] + 0.96 * X[20:].T @ X[20:])
+    # Only the lower triangle is written: the upper one is stale (not symmetric).
+    assert _relative(np.tril(lower), np.tril(closed_form)) < 1e-12
+    assert not np.array_equal(lower, lower.T)
+    assert state.has_inverse and "inverse" not in vars(state)
+    full = state.inverse
+    assert np.array_equal(full, full.T) and np.array_equal(np.tril(full), np.tril(lower))
+    assert state.inverse is full  # mirrored on first use, then kept
+    assert _relative(full, closed_form) < 1e-12
+
+
+@pytest.mark.parametrize("size", [1, 5, 31, 32, 33, 70])
+def test_mirror_lower_copies_the_lower_triangle_over_the_upper(size):
+    matrix = np.random.default_rng(size).normal(size=(size, size))
+    expected = np.tril(matrix) + np.tril(matrix, -1).T
+    assert np.array_equal(_rls._mirror_lower(matrix.copy()), expected)
+
+
+def test_a_triangle_state_pickles_once_and_continues_identically():
+    X, Y = _rows(12, 30)
+    state = _rls.initial_state(12, 5, reg=0.1, form="woodbury").replaced(weights=np.zeros((12, 5)))
+    state = _rls.woodbury_update(state, X[:10], Y[:10], 1.0)
+    state.inverse  # the mirrored copy is a cache: not pickled
+    copy = pickle.loads(pickle.dumps(state))
+    assert "inverse" not in vars(copy) and np.array_equal(copy.inverse_lower, state.inverse_lower)
+    assert len(pickle.dumps(state)) < len(pickle.dumps(state.inverse_lower)) + len(pickle.dumps(state.cross)) * 3
+    after, after_copy = (_rls.woodbury_update(s, X[10:], Y[10:], 1.0) for s in (state, copy))
+    for name in ("inverse_lower", "cross", "weights"):
+        assert np.array_equal(getattr(after, name), getattr(after_copy, name))
+
+
+def test_a_state_pickled_before_the_triangle_layout_loads():
+    full = np.linalg.inv(0.1 * np.eye(3) + np.ones((3, 3)))
+    old = _rls.RLSState.__new__(_rls.RLSState)
+    old.__setstate__({"precision": None, "inverse": full, "cross": np.ones((3, 2)), "weights": None})
+    assert old.has_inverse and old.inverse is full and old.inverse_lower is full
+
+
 @pytest.mark.parametrize("eta", [1.0, 0.96])
 def test_woodbury_carries_weights_equal_to_the_closed_form(eta):
     X, Y = _rows(8, 300)
     weights = np.sqrt(np.random.default_rng(8).random(300) * 2)
     Xw, Yw = _rls.weighted_rows(X, Y, weights)
-    state = dataclasses.replace(_rls.initial_state(12, 5, reg=0.1, form="woodbury"), weights=np.zeros((12, 5)))
+    state = _rls.initial_state(12, 5, reg=0.1, form="woodbury").replaced(weights=np.zeros((12, 5)))
     precision = 0.1 * np.eye(12)
     for chunk in np.array_split(np.arange(300), [1, 2, 40, 200]):
         state = _rls.woodbury_update(state, Xw[chunk], Yw[chunk], eta)
@@ -130,7 +174,7 @@ def test_woodbury_carries_weights_with_sparse_targets():
     from sklearn_acil._targets import onehot_targets
 
     sparse_targets = onehot_targets(labels, 5, as_sparse=True)
-    state = dataclasses.replace(_rls.initial_state(12, 5, reg=0.1, form="woodbury"), weights=np.zeros((12, 5)))
+    state = _rls.initial_state(12, 5, reg=0.1, form="woodbury").replaced(weights=np.zeros((12, 5)))
     updated = _rls.woodbury_update(state, X, sparse_targets, 1.0)
     expected = np.linalg.solve(0.1 * np.eye(12) + X.T @ X, X.T @ np.eye(5)[labels])
     assert _relative(updated.weights, expected) < 1e-10
@@ -142,7 +186,7 @@ def test_predict_ready_update_carries_its_weights(solver):
     state = _rls.initial_state(12, 5, reg=0.1, form="both")
     state = _rls.update_state(state, X[:30], Y[:30], 1.0, solver)
     assert state.weights is None  # nobody asked for W: it stays lazy
-    state = dataclasses.replace(state, weights=_rls.solve_weights(state))
+    state = state.replaced(weights=_rls.solve_weights(state))
     state = _rls.update_state(state, X[30:], Y[30:], 1.0, solver)
     assert state.weights is not None
     expected = np.linalg.solve(0.1 * np.eye(12) + X.T @ X, X.T @ Y)
@@ -165,7 +209,7 @@ def test_auto_cost_model_counts_the_weights_of_a_predicting_stream():
 
 def test_reindex_moves_carried_weights():
     X, Y = _rows(11, 10, n_classes=2)
-    state = dataclasses.replace(_rls.initial_state(12, 2, 0.1, "woodbury"), weights=np.zeros((12, 2)))
+    state = _rls.initial_state(12, 2, 0.1, "woodbury").replaced(weights=np.zeros((12, 2)))
     state = _rls.woodbury_update(state, X, Y, 1.0)
     wider = _rls.reindex_classes(state, np.array([0, 2]), 3)
     assert np.array_equal(wider.weights[:, [0, 2]], state.weights)

@@ -240,16 +240,28 @@ def logit_moments(scaled_logits, sample_weight):
 
 # --- pass 3: the component sums --------------------------------------------------
 
+# Up to this many flops (2 B d C) a block's one-hot targets are dense: scipy's
+# sparse product costs about 0.15 ms whatever its size, the dense X^T Y as much at
+# 2 B d C = 5e6 (measured at d = 384, C = 100: B = 32, 0.10 against 0.16 ms;
+# B = 64, even; B = 256, 0.55 against 0.18 ms).
+DENSE_ONEHOT_FLOPS = 5e6
+
+
 def call_targets(model, teacher, y_indices, scaled_logits=None, like=None):
     """Targets ``Y`` (B x C) of a block: one-hot, or the solved teacher's (Eq. 9-11).
 
     ``scaled_logits`` are the teacher's on the block (None for one-hot targets).
-    One-hot targets are a sparse array: ``X^T Y`` then costs B d flops, not 2 B d C;
-    dense in the namespace of ``like`` (the block's rows) if it is not numpy.
+    One-hot targets are a sparse array, so that ``X^T Y`` costs B d flops, not
+    2 B d C, except for a small block (:data:`DENSE_ONEHOT_FLOPS`, ``like`` giving
+    d), where the dense product is faster; dense in the namespace of ``like``
+    (the block's rows) if it is not numpy.
     """
+    n_classes = len(model.classes)
     if teacher is None:
-        return onehot_targets(y_indices, len(model.classes), as_sparse=True, like=like)
-    return teacher.targets(scaled_logits, len(model.classes))
+        n_features = 1 if like is None else like.shape[1]
+        small = 2.0 * y_indices.shape[0] * n_features * n_classes <= DENSE_ONEHOT_FLOPS
+        return onehot_targets(y_indices, n_classes, as_sparse=not small, like=like)
+    return teacher.targets(scaled_logits, n_classes)
 
 
 @dataclass(frozen=True)

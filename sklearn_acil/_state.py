@@ -255,7 +255,7 @@ class AnalyticState:
         return self.solved[key]
 
     def reg_path(self, regs):
-        """Per candidate in ``regs``, the per-component logit weights at that reg.
+        """Per candidate in ``regs``, the :meth:`logit_weights` at that reg.
 
         One eigendecomposition of each component's Gram part for all candidates,
         then a d x d by d x C product per candidate and component.
@@ -269,7 +269,7 @@ class AnalyticState:
                 vectors @ _posterior.weights_at_reg(eigenvalues, rotated, reg)
                 for eigenvalues, vectors, rotated in spectra
             ]
-            yield _shared_norm_columns(weights, self.class_mass)
+            yield _logit_weights(weights, self.class_mass)
 
     def predictive_variance(self, student, gamma, reg=None):
         """``sum_k gamma_k(x) z^T R_k^{-1} z`` at ``reg``: n d^2 per component."""
@@ -280,17 +280,20 @@ class AnalyticState:
         return variance
 
     def logit_weights(self, reg=None):
-        """Per-component columns whose products with a unit row are the logits.
+        """The per-component ``W_k`` and the scale ``1 / n_c`` of the logits' columns.
 
-        ``W_k[:, c] / n_c`` with one norm per class shared by the experts, the
-        average of the experts' column norms weighted by their mass of the class:
+        One norm per class shared by the experts, the average of the experts'
+        column norms weighted by their mass of the class:
         ``n_c = sum_k pi_kc ||W_k[:, c]||``, ``pi_kc = m_kc / sum_j m_jc``. See
-        :meth:`logits` for why. A class never learned keeps zero columns.
+        :meth:`logits` for why. A class never learned has zero columns (and scale 1).
+        The scale multiplies the logits rather than the columns, so that a new
+        state's first prediction of a few rows costs d C flops, not a scaled copy
+        of every W_k.
         """
         reg = self.reg if reg is None else float(reg)
         key = _cache_key("logit_weights", reg)
         if key not in self.solved:
-            self.solved[key] = _shared_norm_columns(self.weights(reg), self.class_mass)
+            self.solved[key] = _logit_weights(self.weights(reg), self.class_mass)
         return self.solved[key]
 
     def logits(self, student, gamma, kappa, reg=None, logit_weights=None):
@@ -309,24 +312,29 @@ class AnalyticState:
         flat limit (equal responsibilities, all experts alike) it is Eq. 17 of the
         common W again. Classes not learned get 0.
 
-        The weights are those at ``reg``, or the given per-component
-        ``logit_weights`` (:meth:`reg_path`).
+        The weights are those at ``reg``, or the given :meth:`logit_weights`
+        (:meth:`reg_path`).
         """
-        if logit_weights is None:
-            logit_weights = self.logit_weights(reg)
-        logits = sum(gamma[:, k : k + 1] * (student @ w) for k, w in enumerate(logit_weights))
-        return namespace(student).where(mask_like(self.learned_mask, student), logits * kappa, 0.0)
+        weights, scale = self.logit_weights(reg) if logit_weights is None else logit_weights
+        if len(weights) == 1:
+            logits = student @ weights[0]
+        else:
+            logits = sum(gamma[:, k : k + 1] * (student @ w) for k, w in enumerate(weights))
+        return namespace(student).where(mask_like(self.learned_mask, student), logits * (scale * kappa), 0.0)
 
 
-def _shared_norm_columns(weights, class_mass):
-    """``W_k[:, c] / n_c`` with the mass-weighted shared norms of :meth:`AnalyticState.logit_weights`."""
+def _logit_weights(weights, class_mass):
+    """``(weights, 1 / n_c)`` with the mass-weighted shared norms of :meth:`AnalyticState.logit_weights`."""
     xp = namespace(class_mass)
-    column_norms = xp.stack([xp.linalg.vector_norm(w, axis=0) for w in weights])
-    total_mass = xp.sum(class_mass, axis=0)
-    share = class_mass / xp.where(total_mass > 0, total_mass, 1.0)
-    shared_norms = xp.sum(share * column_norms, axis=0)
-    shared_norms = xp.where(shared_norms == 0.0, 1.0, shared_norms)
-    return tuple(w / shared_norms for w in weights)
+    if len(weights) == 1:
+        # One expert: its own column norms (Eq. 17); a class never learned has a zero column.
+        shared_norms = xp.linalg.vector_norm(weights[0], axis=0)
+    else:
+        column_norms = xp.stack([xp.linalg.vector_norm(w, axis=0) for w in weights])
+        total_mass = xp.sum(class_mass, axis=0)
+        share = class_mass / xp.where(total_mass > 0, total_mass, 1.0)
+        shared_norms = xp.sum(share * column_norms, axis=0)
+    return tuple(weights), 1.0 / xp.where(shared_norms == 0.0, 1.0, shared_norms)
 
 
 def _cache_key(name, reg):

@@ -189,9 +189,13 @@ def downdate_class_counts(counts, removed, rtol=1e-9):
 
 def label_codes(labels):
     """A number in [0, 1) per label, stable across processes, from its string form."""
-    return np.array(
-        [zlib.crc32(str(label).encode()) / 2.0**32 for label in labels], dtype=np.float64
-    )
+    return np.array([_label_code(label) for label in labels], dtype=np.float64)
+
+
+@functools.lru_cache(maxsize=2**16)
+def _label_code(label):
+    # A stream codes the same labels call after call: remembered, not re-hashed.
+    return zlib.crc32(str(label).encode()) / 2.0**32
 
 
 def call_fingerprint(row_sum, class_weights, class_codes):
@@ -205,13 +209,13 @@ def call_fingerprint(row_sum, class_weights, class_codes):
     chunks; a few floats per call, no rows.
     """
     directions = _fingerprint_directions(row_sum.shape[0])
-    return np.concatenate(
-        [
-            [class_weights.sum()],
-            directions @ row_sum,
-            [class_weights @ class_codes, class_weights @ class_codes**2],
-        ]
-    )
+    fingerprint = np.empty(FINGERPRINT_SIZE)
+    fingerprint[0] = class_weights.sum()
+    fingerprint[1:-2] = directions @ row_sum
+    weighted_codes = class_weights * class_codes
+    fingerprint[-2] = weighted_codes.sum()
+    fingerprint[-1] = weighted_codes @ class_codes
+    return fingerprint
 
 
 @functools.lru_cache(maxsize=8)

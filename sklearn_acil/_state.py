@@ -79,10 +79,14 @@ def call_records(etas, fingerprints):
 
 def appended_record(records, eta, fingerprint):
     """``records`` with one call's ``[eta, fingerprint...]`` appended: O(block), not O(calls)."""
-    row = np.concatenate([[float(eta)], fingerprint])[np.newaxis]
+    row = np.empty((1, 1 + len(fingerprint)))
+    row[0, 0], row[0, 1:] = eta, fingerprint
+    kept = records
     if records and len(records[-1]) < CALL_RECORD_BLOCK:
-        return records[:-1] + (_read_only(np.vstack([records[-1], row])),)
-    return records + (_read_only(row),)
+        kept, row = records[:-1], np.concatenate([records[-1], row])
+    # A fresh array of its own, frozen here so that the snapshot keeps it uncopied.
+    row.setflags(write=False)
+    return kept + (row,)
 
 
 def _freeze_component(state):

@@ -34,10 +34,12 @@ def l2_rows(X):
     if xp is not np:
         return _l2_rows_xp(X, xp)
     squares = np.einsum("ij,ij->i", X, X)
-    unsafe = ~((squares >= _SAFE_SQUARES) & (squares < np.inf))
     norms = np.sqrt(squares)
-    if unsafe.any():
-        norms[unsafe] = _guarded_norms(X[unsafe])
+    # Two reductions decide for all rows at once (NaN sums fail both, as they should).
+    if squares.size and squares.min() >= _SAFE_SQUARES and squares.max() < np.inf:
+        return X / norms[:, np.newaxis]
+    unsafe = ~((squares >= _SAFE_SQUARES) & (squares < np.inf))
+    norms[unsafe] = _guarded_norms(X[unsafe])
     norms[norms == 0.0] = 1.0
     return X / norms[:, np.newaxis]
 

@@ -59,7 +59,7 @@ from ._array_api import device as _device
 SMALL_PRODUCT_FLOPS = 3e8
 SMALL_SYMMETRIC_FLOPS = 2e9
 
-_controller = None
+_blas_libraries = None
 
 
 def blas_threads(flops, symmetric=False, xp=np):
@@ -71,17 +71,37 @@ def blas_threads(flops, symmetric=False, xp=np):
     worse. Multi-threaded OpenBLAS on small matrices spends its time synchronizing
     its threads, and on a busy machine waiting for a core (a 384 x 384 Cholesky
     solve has been seen to take 1.4 s on 2 threads against 11 ms on one). Larger
-    work keeps the libraries' own thread count. The controller is built once:
-    building it scans the loaded libraries (about 1 ms), a limit through it costs
-    about 10 us. Arrays of another namespace (``xp``: torch...) keep their
-    library's own threads.
+    work keeps the libraries' own thread count. The BLAS libraries are found once
+    with ``threadpoolctl`` (a scan of the loaded libraries, about 1 ms); the
+    context then only sets those that run more than one thread and restores them
+    (about 2 us when all run one already, against 17 us for a ``threadpoolctl``
+    limit). Arrays of another namespace (``xp``: torch...) keep their library's
+    own threads.
     """
-    global _controller
+    global _blas_libraries
     if xp is not np or flops >= (SMALL_SYMMETRIC_FLOPS if symmetric else SMALL_PRODUCT_FLOPS):
         return contextlib.nullcontext()
-    if _controller is None:
-        _controller = ThreadpoolController()
-    return _controller.limit(limits=1, user_api="blas")
+    if _blas_libraries is None:
+        _blas_libraries = ThreadpoolController().select(user_api="blas").lib_controllers
+    return _OneBlasThread(_blas_libraries)
+
+
+class _OneBlasThread:
+    """Runs its block with every library of ``libraries`` on one thread (a context made per use)."""
+
+    def __init__(self, libraries):
+        self._libraries = libraries
+        self._restore = ()
+
+    def __enter__(self):
+        self._restore = [(library, n) for library in self._libraries if (n := library.num_threads) != 1]
+        for library, _ in self._restore:
+            library.set_num_threads(1)
+        return self
+
+    def __exit__(self, *exc_info):
+        for library, n_threads in self._restore:
+            library.set_num_threads(n_threads)
 
 
 class RLSState:

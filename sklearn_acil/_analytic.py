@@ -13,7 +13,6 @@ from sklearn.utils.validation import (
     _check_sample_weight,
     _is_fitted,
     check_is_fitted,
-    validate_data,
 )
 
 from . import _state
@@ -40,6 +39,7 @@ from ._call_statistics import (
 from ._mixture import fit_partition, given_partition
 from ._state import AnalyticState
 from ._utils import check_call_targets, grow_label_set, rollback_on_error
+from ._validation import fast_validate_data
 
 
 class AnalyticClassifier(ClassifierMixin, BaseEstimator):
@@ -407,7 +407,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         device; labels are label-set bookkeeping and go to the host.
         """
         xp = input_namespace(X)
-        X, y = validate_data(self, X, to_numpy(y), reset=reset, dtype=[xp.float64, xp.float32])
+        X, y = fast_validate_data(self, X, to_numpy(y), reset=reset, dtype=[xp.float64, xp.float32])
         if not reset:
             _check_state_namespace(self, self._snapshot, X, "partial_fit")
         check_call_targets(y)
@@ -479,7 +479,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
 
     def _student_and_responsibilities(self, snapshot, X, method):
         xp = input_namespace(X)
-        X = validate_data(self, X, reset=False, dtype=[xp.float64, xp.float32])
+        X = fast_validate_data(self, X, reset=False, dtype=[xp.float64, xp.float32])
         _check_state_namespace(self, snapshot, X, method)
         student = student_rows(snapshot.projection, _as_state_dtype(X, xp))
         return student, component_responsibilities(student, snapshot.centers, self.T_base, self.delta)

@@ -1,0 +1,79 @@
+"""scikit-learn's input validation, with its checks of a plain numpy call done directly."""
+
+import numpy as np
+from sklearn.utils.validation import validate_data
+
+# Label dtypes that column_or_1d and check_classification_targets pass as they are:
+# booleans, integers and strings (floats and objects need their value checks).
+_PLAIN_LABEL_KINDS = frozenset("biuU")
+
+
+def fast_validate_data(estimator, X, y="no_validation", *, reset, dtype):
+    """:func:`~sklearn.utils.validation.validate_data` with ``dtype``, cheaper on plain arrays.
+
+    A streaming call is a small numpy array, and most of
+    :func:`~sklearn.utils.validation.check_array`'s cost on it is the dataframe
+    detection and, for ``y``, :func:`~sklearn.utils.validation.column_or_1d`
+    (about 0.2 ms of a 32-row call, 0.1 ms of a one-row prediction). When the
+    input is one whose checked form is known to be the input itself, those checks
+    are done here directly and ``validate_data`` runs with
+    ``skip_check_array=True``, so that scikit-learn still sets or checks
+    ``n_features_in_`` and the feature names (with its own error). That is when:
+
+    - ``X`` is exactly a :class:`numpy.ndarray` (no subclass such as
+      ``np.memmap`` or ``np.matrix``, no dataframe, no sparse matrix), 2-D, of a
+      dtype in ``dtype`` (``check_array`` then neither converts nor copies it,
+      whatever its memory order or writeability), with at least one row and one
+      column, and finite;
+    - ``y``, if given, is exactly a 1-D :class:`numpy.ndarray` of booleans,
+      integers or strings, as long as ``X``.
+
+    Every other input (lists, dataframes, sparse or array API inputs, NaN or
+    infinity, another shape, a column ``y``, float or object labels, mismatched
+    lengths) goes through ``validate_data`` unchanged, which raises or warns as
+    scikit-learn does.
+
+    Parameters
+    ----------
+    estimator : estimator instance
+        The estimator the input is validated for.
+    X : array-like of shape (n_samples, n_features)
+        The rows.
+    y : array-like of shape (n_samples,), default="no_validation"
+        The labels; by default only ``X`` is validated.
+    reset : bool
+        Whether to set ``n_features_in_`` (first call) or check against it.
+    dtype : list of dtypes
+        The dtypes accepted as they are, as ``validate_data``'s ``dtype``.
+
+    Returns
+    -------
+    X or (X, y)
+        The validated input, as ``validate_data`` returns it; on the fast path
+        ``y`` is returned as given, where ``column_or_1d`` returns a C-ordered
+        view or copy of it (the same values).
+    """
+    no_labels = isinstance(y, str) and y == "no_validation"
+    if _is_plain_float_matrix(X, dtype) and (no_labels or _is_plain_label_vector(y, X.shape[0])):
+        return validate_data(estimator, X, y, reset=reset, skip_check_array=True)
+    return validate_data(estimator, X, y, reset=reset, dtype=dtype)
+
+
+def _is_plain_float_matrix(X, dtype):
+    """True when ``check_array(X, dtype=dtype)`` would return ``X`` itself, unchanged."""
+    if not (type(X) is np.ndarray and X.ndim == 2 and X.dtype in dtype and X.size > 0):
+        return False
+    # check_array's own first pass: the sum is finite only if every entry is (a
+    # sum that overflows takes the full check, which then passes).
+    with np.errstate(over="ignore"):
+        return bool(np.isfinite(np.sum(X)))
+
+
+def _is_plain_label_vector(y, n_samples):
+    """True when ``check_X_y`` would pass ``y`` with its values unchanged and no warning."""
+    return (
+        type(y) is np.ndarray
+        and y.ndim == 1
+        and y.dtype.kind in _PLAIN_LABEL_KINDS
+        and y.shape[0] == n_samples
+    )

@@ -31,6 +31,8 @@ product in float64.
 import contextlib
 import functools
 import math
+import os
+import time
 import numpy as np
 from scipy import linalg, sparse
 from scipy.linalg import blas, lapack
@@ -58,8 +60,36 @@ from ._array_api import device as _device
 # d = 384, B = 2048 ran 4x slower on 2 threads than on one.
 SMALL_PRODUCT_FLOPS = 3e8
 SMALL_SYMMETRIC_FLOPS = 2e9
+# On an idle machine (load average 0.3) the sweep's symmetric work gained from 2
+# threads too: the Gram product of 2048 rows from d = 384 (3e8 flops: 0.66 of the
+# 1-thread time; d = 256, 1.3e8: 1.31, a loss), and the streaming benchmark's Gram
+# update at d = 384, B = 2048 went from 0.63 to 0.85 of the 2-thread GEMM bound.
+# Everything smaller stays on one thread even then: a call's small operations
+# alternate between numpy's and scipy's OpenBLAS (each wheel ships its own), and with
+# both on 2 threads their idle workers spin on the cores the other needs (a 32-row
+# call at d = 384 took 12.9 ms instead of 2.2 ms, alone on the machine).
+IDLE_SMALL_SYMMETRIC_FLOPS = 3e8
 
 _blas_libraries = None
+# (time of the reading, whether a core was idle): the load average is read at most once a second.
+_idle_reading = (-math.inf, False)
+
+
+def machine_has_idle_core():
+    """Whether the last minute's load average leaves a core idle (``os.getloadavg``).
+
+    Read at most once a second (a ``/proc`` read costs microseconds a call); where
+    the load average is unavailable the machine is taken as busy.
+    """
+    global _idle_reading
+    now = time.monotonic()
+    if now - _idle_reading[0] >= 1.0:
+        try:
+            idle = os.getloadavg()[0] < (os.cpu_count() or 1)
+        except OSError:
+            idle = False
+        _idle_reading = (now, idle)
+    return _idle_reading[1]
 
 
 def blas_threads(flops, symmetric=False, xp=np):
@@ -68,7 +98,8 @@ def blas_threads(flops, symmetric=False, xp=np):
     ``flops`` is the work's size; it is small below ``SMALL_PRODUCT_FLOPS`` for a
     general product, below ``SMALL_SYMMETRIC_FLOPS`` for ``symmetric`` work (a Gram
     product, a Cholesky factor, triangular solves), which OpenBLAS parallelizes
-    worse. Multi-threaded OpenBLAS on small matrices spends its time synchronizing
+    worse, or below ``IDLE_SMALL_SYMMETRIC_FLOPS`` for those when the machine has
+    an idle core (:func:`machine_has_idle_core`). Multi-threaded OpenBLAS on small matrices spends its time synchronizing
     its threads, and on a busy machine waiting for a core (a 384 x 384 Cholesky
     solve has been seen to take 1.4 s on 2 threads against 11 ms on one). Larger
     work keeps the libraries' own thread count. The BLAS libraries are found once
@@ -79,7 +110,13 @@ def blas_threads(flops, symmetric=False, xp=np):
     own threads.
     """
     global _blas_libraries
-    if xp is not np or flops >= (SMALL_SYMMETRIC_FLOPS if symmetric else SMALL_PRODUCT_FLOPS):
+    if xp is not np:
+        return contextlib.nullcontext()
+    if symmetric:
+        small = IDLE_SMALL_SYMMETRIC_FLOPS if machine_has_idle_core() else SMALL_SYMMETRIC_FLOPS
+    else:
+        small = SMALL_PRODUCT_FLOPS
+    if flops >= small:
         return contextlib.nullcontext()
     if _blas_libraries is None:
         _blas_libraries = ThreadpoolController().select(user_api="blas").lib_controllers

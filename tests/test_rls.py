@@ -207,6 +207,18 @@ def test_auto_cost_model_counts_the_weights_of_a_predicting_stream():
     assert _rls.choose_form(cholesky, 32, "auto", predicting=True, horizon=10) == "woodbury"
 
 
+def test_idle_core_follows_the_load_average(monkeypatch):
+    monkeypatch.setattr(_rls, "_idle_reading", (-np.inf, False))
+    monkeypatch.setattr(_rls.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(_rls.os, "getloadavg", lambda: (1.2, 0.0, 0.0))
+    assert _rls.machine_has_idle_core()
+    # Read once a second: a new load within the second is not seen...
+    monkeypatch.setattr(_rls.os, "getloadavg", lambda: (3.5, 0.0, 0.0))
+    assert _rls.machine_has_idle_core()
+    monkeypatch.setattr(_rls, "_idle_reading", (-np.inf, True))
+    assert not _rls.machine_has_idle_core()
+
+
 def test_reindex_moves_carried_weights():
     X, Y = _rows(11, 10, n_classes=2)
     state = _rls.initial_state(12, 2, 0.1, "woodbury").replaced(weights=np.zeros((12, 2)))
@@ -216,8 +228,11 @@ def test_reindex_moves_carried_weights():
     assert _relative(wider.weights, wider.inverse @ wider.cross) < 1e-12
 
 
-def test_small_work_runs_on_one_blas_thread():
+@pytest.mark.parametrize("idle", [False, True])
+def test_small_work_runs_on_one_blas_thread(idle, monkeypatch):
     from threadpoolctl import threadpool_info, threadpool_limits
+
+    monkeypatch.setattr(_rls, "machine_has_idle_core", lambda: idle)
 
     def blas_threads():
         return {info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"}
@@ -230,5 +245,9 @@ def test_small_work_runs_on_one_blas_thread():
         assert blas_threads() == {2}
         with _rls.blas_threads(10 * _rls.SMALL_PRODUCT_FLOPS):
             assert blas_threads() == {2}
-        with _rls.blas_threads(_rls.SMALL_PRODUCT_FLOPS, symmetric=True):
+        # Symmetric work needs more flops to be split, unless a core is idle.
+        symmetric_small = _rls.IDLE_SMALL_SYMMETRIC_FLOPS if idle else _rls.SMALL_SYMMETRIC_FLOPS
+        with _rls.blas_threads(symmetric_small / 2, symmetric=True):
             assert blas_threads() == {1}
+        with _rls.blas_threads(symmetric_small, symmetric=True):
+            assert blas_threads() == {2}

@@ -413,6 +413,9 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         check_call_targets(y)
         # float64 first: a device without it is refused here, with its reason.
         X = _as_state_dtype(X, xp)
+        if sample_weight is None:
+            # What _check_sample_weight returns for None, without its 20 us of checks.
+            return X, y, xp.ones(X.shape[0], dtype=xp.float64, device=device(X))
         sample_weight = _check_sample_weight(
             sample_weight, X, dtype=xp.float64, ensure_non_negative=True
         )

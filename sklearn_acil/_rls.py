@@ -149,29 +149,38 @@ class RLSState:
     the update that made the state computed it (a predict-ready stream), else None.
     A state is never modified once made.
 
-    K may be given with only its lower triangle up to date (``inverse_lower``: what
-    :func:`woodbury_update` computes, without mirroring the triangle, since its next
-    call reads that triangle only). ``inverse`` is then the full symmetric matrix,
-    mirrored from it on first use and kept; ``has_inverse`` asks whether K is
-    stored without making it. Pickles hold the triangle once.
+    R and K may be given with only their lower triangle up to date
+    (``precision_lower``, ``inverse_lower``: what the numpy updates compute,
+    :func:`gram_update` and :func:`woodbury_update`, without mirroring the
+    triangle, since the next call and the Cholesky solve of W read that triangle
+    only). ``precision`` and ``inverse`` are then the full symmetric matrices,
+    mirrored on first use and kept; ``has_precision`` and ``has_inverse`` ask
+    whether one is stored without making it. Pickles hold each triangle once.
     """
 
-    def __init__(self, precision, inverse, cross, weights=None, inverse_lower=None):
-        self.precision = precision
+    def __init__(self, precision, inverse, cross, weights=None, inverse_lower=None, precision_lower=None):
         self.cross = cross
         self.weights = weights
+        # A full matrix goes in the instance dict: a plain attribute from then on,
+        # not the mirroring property.
+        if precision is not None:
+            self.precision = precision
         if inverse is not None:
-            # In the instance dict: a plain attribute from then on, not the mirroring property.
             self.inverse = inverse
+        self.precision_lower = precision if precision_lower is None else precision_lower
         self.inverse_lower = inverse if inverse_lower is None else inverse_lower
 
     @functools.cached_property
+    def precision(self):
+        return _mirrored(self.precision_lower)
+
+    @functools.cached_property
     def inverse(self):
-        if self.inverse_lower is None:
-            return None
-        full = _mirror_lower(self.inverse_lower.copy())
-        full.setflags(write=self.inverse_lower.flags.writeable)
-        return full
+        return _mirrored(self.inverse_lower)
+
+    @property
+    def has_precision(self):
+        return self.precision_lower is not None
 
     @property
     def has_inverse(self):
@@ -182,49 +191,65 @@ class RLSState:
         return self.cross.shape[0]
 
     def arrays(self):
-        """The arrays this state holds (a K mirrored from its triangle included, if made)."""
-        stored = (self.precision, self.inverse_lower, self.__dict__.get("inverse"), self.cross, self.weights)
+        """The arrays this state holds (a matrix mirrored from its triangle included, if made)."""
+        stored = (
+            self.precision_lower, self.__dict__.get("precision"), self.inverse_lower,
+            self.__dict__.get("inverse"), self.cross, self.weights,
+        )
         return [array for array in stored if array is not None]
 
     def replaced(self, cross=None, weights=None):
         """The same R and K (as stored) with another Q, or W (None: this state's)."""
         return RLSState(
-            self.precision,
+            self.__dict__.get("precision"),
             self.__dict__.get("inverse"),
             self.cross if cross is None else cross,
             self.weights if weights is None else weights,
             inverse_lower=self.inverse_lower,
+            precision_lower=self.precision_lower,
         )
 
-    @property
-    def _full_inverse_given(self):
-        return self.__dict__.get("inverse") is self.inverse_lower
-
     def __getstate__(self):
+        # Each matrix once: its triangle, and whether that is all that is up to date.
         return {
-            "precision": self.precision,
+            "precision_lower": self.precision_lower,
             "inverse_lower": self.inverse_lower,
-            "lower_only": not self._full_inverse_given,
+            "lower_only": [self.__dict__.get(name) is not self.__dict__.get(f"{name}_lower") for name in ("precision", "inverse")],
             "cross": self.cross,
             "weights": self.weights,
         }
 
     def __setstate__(self, state):
         if "inverse_lower" not in state:
-            # The layout before K could be stored as a triangle: a full K or None.
-            state = {**state, "inverse_lower": state.get("inverse"), "lower_only": False}
-        lower_only = state["lower_only"]
+            # The layout before R and K could be stored as triangles: full matrices or None.
+            state = {
+                **state, "precision_lower": state.get("precision"), "inverse_lower": state.get("inverse"),
+                "lower_only": [False, False],
+            }
+        precision_only_lower, inverse_only_lower = state["lower_only"]
         self.__init__(
-            state["precision"],
-            None if lower_only else state["inverse_lower"],
+            None if precision_only_lower else state["precision_lower"],
+            None if inverse_only_lower else state["inverse_lower"],
             state["cross"],
             state.get("weights"),
             inverse_lower=state["inverse_lower"],
+            precision_lower=state["precision_lower"],
         )
 
     def __repr__(self):
-        stored = [name for name in ("precision", "inverse_lower", "weights") if getattr(self, name) is not None]
+        stored = [
+            name for name in ("precision_lower", "inverse_lower", "weights") if getattr(self, name) is not None
+        ]
         return f"RLSState(n_features={self.n_features}, n_classes={self.cross.shape[1]}, stored={stored})"
+
+
+def _mirrored(lower):
+    """The full symmetric matrix of a lower triangle (a new array, frozen as ``lower`` is), or None."""
+    if lower is None:
+        return None
+    full = _mirror_lower(lower.copy())
+    full.setflags(write=lower.flags.writeable)
+    return full
 
 
 def initial_state(n_features, n_classes, reg, form, xp=np, device=None):
@@ -254,7 +279,7 @@ def _symmetric_inverse(matrix):
 
 def precision_of(state):
     """R of a state, computed from K if only K is stored."""
-    if state.precision is not None:
+    if state.has_precision:
         return state.precision
     return _symmetric_inverse(state.inverse)
 
@@ -343,17 +368,40 @@ def gram_update(state, X, Y, eta, compute_dtype="float64"):
     """Cholesky form of one call: ``R + eta X^T X`` and ``Q + X^T Y`` (Eq. 15).
 
     ``X`` (B x d) and ``Y`` (B x C) are already weighted by ``sqrt(w)``. The cost is
-    the Gram product, B d^2 flops (numpy computes ``X.T @ X`` with a symmetric
-    rank-k update, so R stays exactly symmetric). The products run in
-    ``compute_dtype`` (:func:`gram`, :func:`cross_product`); R and Q add in float64.
+    the Gram product, B d^2 flops. On numpy it is BLAS's symmetric rank-k update
+    (``?syrk``) of R's lower triangle, in place in a copy of it for float64
+    products, and the new R is stored as that triangle (``precision_lower``):
+    its Cholesky factor reads no more (:func:`solve_weights`). Other namespaces
+    add ``X.T @ X`` to the full R. The products run in ``compute_dtype``
+    (:func:`gram`, :func:`cross_product`); R and Q add in float64.
     """
     n_rows, d = X.shape
-    with blas_threads(float(n_rows) * d * d, symmetric=True, xp=namespace(X)):
+    xp = namespace(X)
+    cross = state.cross + cross_product(X, Y, compute_dtype)
+    with blas_threads(float(n_rows) * d * d, symmetric=True, xp=xp):
+        if xp is np:
+            previous = state.precision_lower if state.has_precision else precision_of(state)
+            updated = _plus_gram_of_rows(previous, in_compute_dtype(X, compute_dtype), eta)
+            return RLSState(precision=None, inverse=None, cross=cross, precision_lower=updated)
         precision = gram(X, compute_dtype)
     if eta != 1.0:
         precision *= eta
     precision += precision_of(state)
-    return RLSState(precision=precision, inverse=None, cross=state.cross + cross_product(X, Y, compute_dtype))
+    return RLSState(precision=precision, inverse=None, cross=cross)
+
+
+def _plus_gram_of_rows(matrix, rows, alpha):
+    """The lower triangle of ``matrix + alpha rows^T rows`` (numpy, d x d float64; upper one stale).
+
+    ``?syrk`` on lower triangles only (B d^2 flops, half a general product's): in
+    place in a copy of ``matrix`` for float64 ``rows``; a float32
+    ``alpha rows^T rows`` is added in float64. ``rows.T`` is Fortran-ordered (d x B), so BLAS takes it
+    without a copy, and the "upper" triangle of the Fortran-ordered
+    ``matrix.T`` is the row-major lower one.
+    """
+    if rows.dtype == np.float64:
+        return blas.dsyrk(alpha, rows.T, beta=1.0, c=matrix.copy().T, lower=0, overwrite_c=1).T
+    return matrix + blas.ssyrk(alpha, rows.T, lower=0).T
 
 
 def woodbury_update(state, X, Y, eta, compute_dtype="float64"):
@@ -437,20 +485,13 @@ def _rows_times_symmetric(rows, matrix, xp=np):
 def _minus_gram_of_rows(matrix, rows, xp=np):
     """``matrix - rows^T rows`` for a symmetric ``matrix`` (d x d, float64), as a new array.
 
-    On numpy only lower triangles are read and computed: BLAS's symmetric
-    rank-k update (``?syrk``, B d^2 flops, half a general product's) runs in
-    place in a copy of ``matrix`` for float64 ``rows`` (a float32 ``rows^T rows``
-    is subtracted in float64); the result's upper triangle is left stale (see
-    :class:`RLSState`). Other namespaces subtract their ``rows.T @ rows``, which
-    is exactly symmetric.
+    On numpy only the lower triangle is computed (:func:`_plus_gram_of_rows`);
+    the result's upper triangle is left stale (see :class:`RLSState`). Other
+    namespaces subtract their ``rows.T @ rows``, which is exactly symmetric.
     """
     if xp is not np:
         return matrix - _as_float64(rows.T @ rows, xp)
-    # rows.T is Fortran-ordered (d x B), so ?syrk takes it without a copy; its
-    # "upper" triangle of the Fortran-ordered matrix.T is the row-major lower one.
-    if rows.dtype == np.float64:
-        return blas.dsyrk(-1.0, rows.T, beta=1.0, c=matrix.copy().T, lower=0, overwrite_c=1).T
-    return matrix - blas.ssyrk(1.0, rows.T, lower=0).T
+    return _plus_gram_of_rows(matrix, rows, -1.0)
 
 
 def _mirror_lower(matrix, block=32):
@@ -524,7 +565,7 @@ def update_costs(state, n_rows, predicting=False):
 
 def conversion_cost(state, form):
     """Flops to get the matrix ``form`` stores from ``state``: 0, or a d x d inversion."""
-    stored = state.has_inverse if form == "woodbury" else state.precision is not None
+    stored = state.has_inverse if form == "woodbury" else state.has_precision
     return 0.0 if stored else float(state.n_features) ** 3
 
 
@@ -577,7 +618,23 @@ def solve_weights(state):
                 return _rows_times_symmetric(state.cross.T, state.inverse_lower).T
             return state.inverse @ state.cross
     with blas_threads(d**3 / 3.0 + 2.0 * d * d * c, symmetric=True, xp=xp):
+        if xp is np:
+            return _cho_solve_lower(state.precision_lower, state.cross)
         return cho_solve(cho_factor(state.precision, xp), state.cross, xp)
+
+
+def _cho_solve_lower(matrix, rhs):
+    """``matrix^{-1} rhs`` for a symmetric positive definite numpy ``matrix`` of which only the lower triangle is read.
+
+    LAPACK's Cholesky factor and solve (``dpotrf``, ``dpotrs``) on the
+    Fortran-ordered ``matrix.T``, whose "upper" triangle is the row-major lower
+    one: one copy of the matrix for the factor, none for its transpose.
+    """
+    factor, info = lapack.dpotrf(matrix.T, lower=0, clean=0)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"The {info}-th leading minor of the matrix is not positive definite.")
+    solution, info = lapack.dpotrs(factor, rhs, lower=0)
+    return solution
 
 
 def reindex_classes(state, positions, n_classes):

@@ -126,6 +126,24 @@ def test_woodbury_stores_the_lower_triangle_and_mirrors_it_once():
     assert _relative(full, closed_form) < 1e-12
 
 
+@pytest.mark.parametrize("compute_dtype", ["float64", "float32"])
+def test_gram_update_stores_the_lower_triangle_of_r(compute_dtype):
+    X, Y = _rows(13, 40)
+    state = _rls.gram_update(_rls.initial_state(12, 5, reg=0.1, form="cholesky"), X[:25], Y[:25], 1.0, compute_dtype)
+    state = _rls.gram_update(state, X[25:], Y[25:], 0.96, compute_dtype)
+    closed_form = 0.1 * np.eye(12) + X[:25].T @ X[:25] + 0.96 * X[25:].T @ X[25:]
+    tolerance = 1e-14 if compute_dtype == "float64" else 1e-6
+    assert _relative(np.tril(state.precision_lower), np.tril(closed_form)) < tolerance
+    assert state.has_precision and not state.has_inverse and "precision" not in vars(state)
+    assert np.array_equal(state.precision, state.precision.T)
+    assert _relative(state.precision, closed_form) < tolerance
+    copy = pickle.loads(pickle.dumps(state))
+    assert "precision" not in vars(copy) and np.array_equal(copy.precision_lower, state.precision_lower)
+    # W is solved from the triangle alone.
+    ridge = np.linalg.solve(closed_form, X.T @ Y)
+    assert _relative(_rls.solve_weights(state), ridge) < (1e-12 if compute_dtype == "float64" else 1e-4)
+
+
 @pytest.mark.parametrize("size", [1, 5, 31, 32, 33, 70])
 def test_mirror_lower_copies_the_lower_triangle_over_the_upper(size):
     matrix = np.random.default_rng(size).normal(size=(size, size))
@@ -151,6 +169,7 @@ def test_a_state_pickled_before_the_triangle_layout_loads():
     old = _rls.RLSState.__new__(_rls.RLSState)
     old.__setstate__({"precision": None, "inverse": full, "cross": np.ones((3, 2)), "weights": None})
     assert old.has_inverse and old.inverse is full and old.inverse_lower is full
+    assert not old.has_precision and old.precision is None
 
 
 @pytest.mark.parametrize("eta", [1.0, 0.96])

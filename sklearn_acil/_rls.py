@@ -92,6 +92,13 @@ def machine_has_idle_core():
     return _idle_reading[1]
 
 
+def is_small_work(flops, symmetric=False):
+    """Whether work of ``flops`` runs on one BLAS thread (see :func:`blas_threads`)."""
+    if symmetric:
+        return flops < (IDLE_SMALL_SYMMETRIC_FLOPS if machine_has_idle_core() else SMALL_SYMMETRIC_FLOPS)
+    return flops < SMALL_PRODUCT_FLOPS
+
+
 def blas_threads(flops, symmetric=False, xp=np):
     """A context running numpy's BLAS on one thread when the work is small, else a no-op.
 
@@ -110,13 +117,7 @@ def blas_threads(flops, symmetric=False, xp=np):
     own threads.
     """
     global _blas_libraries
-    if xp is not np:
-        return contextlib.nullcontext()
-    if symmetric:
-        small = IDLE_SMALL_SYMMETRIC_FLOPS if machine_has_idle_core() else SMALL_SYMMETRIC_FLOPS
-    else:
-        small = SMALL_PRODUCT_FLOPS
-    if flops >= small:
+    if xp is not np or not is_small_work(flops, symmetric):
         return contextlib.nullcontext()
     if _blas_libraries is None:
         _blas_libraries = ThreadpoolController().select(user_api="blas").lib_controllers
@@ -378,10 +379,20 @@ def gram_update(state, X, Y, eta, compute_dtype="float64"):
     n_rows, d = X.shape
     xp = namespace(X)
     cross = state.cross + cross_product(X, Y, compute_dtype)
-    with blas_threads(float(n_rows) * d * d, symmetric=True, xp=xp):
+    flops = float(n_rows) * d * d
+    with blas_threads(flops, symmetric=True, xp=xp):
         if xp is np:
             previous = state.precision_lower if state.has_precision else precision_of(state)
-            updated = _plus_gram_of_rows(previous, in_compute_dtype(X, compute_dtype), eta)
+            if is_small_work(flops, symmetric=True):
+                updated = _plus_gram_of_rows(previous, in_compute_dtype(X, compute_dtype), eta)
+            else:
+                # On several threads numpy's own X^T X (syrk, then its mirror, a
+                # small part of this much work) runs faster than scipy's syrk:
+                # 5.1 ms against 7.0 ms at d = 384, B = 2048 on 2 threads.
+                updated = gram(X, compute_dtype)
+                if eta != 1.0:
+                    updated *= eta
+                updated += previous
             return RLSState(precision=None, inverse=None, cross=cross, precision_lower=updated)
         precision = gram(X, compute_dtype)
     if eta != 1.0:

@@ -1,7 +1,7 @@
 """scikit-learn's input validation, with its checks of a plain numpy call done directly."""
 
 import numpy as np
-from sklearn.utils.validation import validate_data
+from sklearn.utils.validation import _check_feature_names, _check_n_features, validate_data
 
 # Label dtypes that column_or_1d and check_classification_targets pass as they are:
 # booleans, integers and strings (floats and objects need their value checks).
@@ -16,9 +16,10 @@ def fast_validate_data(estimator, X, y="no_validation", *, reset, dtype):
     detection and, for ``y``, :func:`~sklearn.utils.validation.column_or_1d`
     (about 0.2 ms of a 32-row call, 0.1 ms of a one-row prediction). When the
     input is one whose checked form is known to be the input itself, those checks
-    are done here directly and ``validate_data`` runs with
-    ``skip_check_array=True``, so that scikit-learn still sets or checks
-    ``n_features_in_`` and the feature names (with its own error). That is when:
+    are done here directly, and scikit-learn's own ``_check_n_features`` sets or
+    checks ``n_features_in_`` (with its error); its feature-names check runs only
+    for an estimator fitted with names (a numpy array has none: the check's
+    dataframe detection, 20 us, would find nothing). That is when:
 
     - ``X`` is exactly a :class:`numpy.ndarray` (no subclass such as
       ``np.memmap`` or ``np.matrix``, no dataframe, no sparse matrix), 2-D, of a
@@ -55,7 +56,13 @@ def fast_validate_data(estimator, X, y="no_validation", *, reset, dtype):
     """
     no_labels = isinstance(y, str) and y == "no_validation"
     if _is_plain_float_matrix(X, dtype) and (no_labels or _is_plain_label_vector(y, X.shape[0])):
-        return validate_data(estimator, X, y, reset=reset, skip_check_array=True)
+        # A numpy array has no feature names: the names check has nothing to do
+        # (and is skipped, with its dataframe detection) unless the estimator was
+        # fitted with names, which it then forgets (reset) or warns about.
+        if "feature_names_in_" in vars(estimator):
+            _check_feature_names(estimator, X, reset=reset)
+        _check_n_features(estimator, X, reset=reset)
+        return X if no_labels else (X, y)
     return validate_data(estimator, X, y, reset=reset, dtype=dtype)
 
 

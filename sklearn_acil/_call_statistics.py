@@ -405,7 +405,8 @@ def learned_positions(y_indices, sample_weight):
 
     ``y_indices`` is a host array; ``sample_weight`` may be on a device.
     """
-    return np.unique(y_indices[to_numpy(sample_weight) > 0])
+    # Counting, not sorting: the positions are small non-negative integers.
+    return np.flatnonzero(np.bincount(y_indices[to_numpy(sample_weight) > 0]))
 
 
 def absorb(previous, model, call, positions, solver):

@@ -332,13 +332,20 @@ def _logit_weights(weights, class_mass):
     xp = namespace(class_mass)
     if len(weights) == 1:
         # One expert: its own column norms (Eq. 17); a class never learned has a zero column.
-        shared_norms = xp.linalg.vector_norm(weights[0], axis=0)
+        shared_norms = _column_norms(weights[0], xp)
     else:
-        column_norms = xp.stack([xp.linalg.vector_norm(w, axis=0) for w in weights])
+        column_norms = xp.stack([_column_norms(w, xp) for w in weights])
         total_mass = xp.sum(class_mass, axis=0)
         share = class_mass / xp.where(total_mass > 0, total_mass, 1.0)
         shared_norms = xp.sum(share * column_norms, axis=0)
     return tuple(weights), 1.0 / xp.where(shared_norms == 0.0, 1.0, shared_norms)
+
+
+def _column_norms(matrix, xp):
+    # numpy's vector_norm squares into a temporary first; einsum sums the squares in one pass.
+    if xp is np:
+        return np.sqrt(np.einsum("ij,ij->j", matrix, matrix))
+    return xp.linalg.vector_norm(matrix, axis=0)
 
 
 def _cache_key(name, reg):

@@ -88,9 +88,8 @@ def _only_known_labels(known, declared, y):
         declared = np.asarray(declared)
         if not (_same_label_kind(known, declared) and np.array_equal(declared, known)):
             return False
-    labels = np.unique(y)
-    positions = np.minimum(np.searchsorted(known, labels), len(known) - 1)
-    return bool(np.all(known[positions] == labels))
+    positions = np.minimum(np.searchsorted(known, y), len(known) - 1)
+    return bool(np.all(known[positions] == y))
 
 
 def check_call_targets(y):

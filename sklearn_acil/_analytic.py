@@ -153,8 +153,8 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         Precision of a call's big products. ``"float64"`` (the default) computes
         everything in float64, exactly as without this parameter. ``"float32"`` runs the
         products of each component's update on float32 copies of their operands: in the
-        Cholesky form the Gram product ``Z^T Z`` (and ``Z^T Y`` for the teacher's dense
-        targets; one-hot targets are sparse and stay float64), also in the sums
+        Cholesky form the Gram product ``Z^T Z`` (and ``Z^T Y`` for the teacher's soft
+        targets; the sums of one-hot targets stay float64), also in the sums
         ``dask_partial_fit`` reduces; in the Woodbury form ``Z K``, ``Z K Z^T``,
         ``L^{-1} Z K``, ``G^T G`` and the products of the W update. Their results are
         cast to float64 and added into the float64 R or K, Q and W, so the state stays

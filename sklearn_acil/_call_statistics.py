@@ -311,8 +311,9 @@ class ComponentRows:
     """Per component the weighted rows ``sqrt(w gamma_k) Z`` and targets ``sqrt(w gamma_k) Y``.
 
     ``compute_dtype`` is the dtype the call's products of these rows run in
-    (:func:`~._rls.gram`); their results, and the state, are float64. Removing
-    rows (:meth:`downdate`) computes in float64.
+    (:func:`~._rls.gram`), ``cross_dtype`` that of their products with the
+    targets (float64 for one-hot targets, whose sums are exact); their results,
+    and the state, are float64. Removing rows (:meth:`downdate`) computes in float64.
     """
 
     rows: tuple
@@ -321,13 +322,14 @@ class ComponentRows:
     row_sum: np.ndarray
     weight: float
     compute_dtype: str = "float64"
+    cross_dtype: str = "float64"
 
     def sums(self):
         """The additive :class:`ComponentSums` of these rows (float64, products in ``compute_dtype``)."""
         return ComponentSums(
             tuple(_rls.gram(rows, self.compute_dtype) for rows in self.rows),
             tuple(
-                _rls.cross_product(rows, targets, self.compute_dtype)
+                _rls.cross_product(rows, targets, self.cross_dtype)
                 for rows, targets in zip(self.rows, self.targets)
             ),
             self.class_mass,
@@ -338,7 +340,9 @@ class ComponentRows:
 
     def update(self, k, state, eta, solver, horizon=1):
         """Component ``k``'s state updated with these rows (Eq. 15 or Eq. 16)."""
-        return _rls.update_state(state, self.rows[k], self.targets[k], eta, solver, horizon, self.compute_dtype)
+        return _rls.update_state(
+            state, self.rows[k], self.targets[k], eta, solver, horizon, self.compute_dtype, self.cross_dtype
+        )
 
     def downdate(self, k, state, eta, reg, solver):
         """Component ``k``'s state without these rows: Eq. 15 or Eq. 16 backwards."""
@@ -377,6 +381,7 @@ def component_rows(model, student, targets, y_indices, sample_weight):
         sample_weight @ student,
         float(xp.sum(sample_weight)),
         model.compute_dtype,
+        model.compute_dtype if model.uses_teacher else "float64",
     )
 
 

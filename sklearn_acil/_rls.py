@@ -365,7 +365,7 @@ def add_statistics(state, gram, cross, eta, form="cholesky"):
     return added
 
 
-def gram_update(state, X, Y, eta, compute_dtype="float64"):
+def gram_update(state, X, Y, eta, compute_dtype="float64", cross_dtype=None):
     """Cholesky form of one call: ``R + eta X^T X`` and ``Q + X^T Y`` (Eq. 15).
 
     ``X`` (B x d) and ``Y`` (B x C) are already weighted by ``sqrt(w)``. The cost is
@@ -374,11 +374,12 @@ def gram_update(state, X, Y, eta, compute_dtype="float64"):
     products, and the new R is stored as that triangle (``precision_lower``):
     its Cholesky factor reads no more (:func:`solve_weights`). Other namespaces
     add ``X.T @ X`` to the full R. The products run in ``compute_dtype``
-    (:func:`gram`, :func:`cross_product`); R and Q add in float64.
+    (:func:`gram`), ``X^T Y`` in ``cross_dtype`` (default: ``compute_dtype``);
+    R and Q add in float64.
     """
     n_rows, d = X.shape
     xp = namespace(X)
-    cross = state.cross + cross_product(X, Y, compute_dtype)
+    cross = state.cross + cross_product(X, Y, compute_dtype if cross_dtype is None else cross_dtype)
     flops = float(n_rows) * d * d
     with blas_threads(flops, symmetric=True, xp=xp):
         if xp is np:
@@ -415,7 +416,7 @@ def _plus_gram_of_rows(matrix, rows, alpha):
     return matrix + blas.ssyrk(alpha, rows.T, lower=0).T
 
 
-def woodbury_update(state, X, Y, eta, compute_dtype="float64"):
+def woodbury_update(state, X, Y, eta, compute_dtype="float64", cross_dtype=None):
     """Woodbury form of one call, the paper's Eq. 16, and W carried along if known.
 
     ``K <- K - eta K X^T (I_B + eta X K X^T)^{-1} X K`` and ``Q <- Q + X^T Y``, with
@@ -463,7 +464,7 @@ def woodbury_update(state, X, Y, eta, compute_dtype="float64"):
         gain = solve(z_k)
         updated = _minus_gram_of_rows(inverse, gain, xp)
         new_weights = None
-        cross_dtype = compute_dtype
+        cross_dtype = compute_dtype if cross_dtype is None else cross_dtype
         if weights is not None:
             # Y dense for the residual; X^T Y then multiplies it too (2 B d C flops
             # in one product beat scipy's sparse product, ~2x slower at B = 32),
@@ -597,7 +598,7 @@ def choose_form(state, n_rows, solver, predicting=False, horizon=1):
     return min(costs, key=lambda form: costs[form] + conversion_cost(state, form) / horizon)
 
 
-def update_state(state, X, Y, eta, solver, horizon=1, compute_dtype="float64"):
+def update_state(state, X, Y, eta, solver, horizon=1, compute_dtype="float64", cross_dtype=None):
     """One call's update in the form ``solver`` chooses (see :func:`choose_form`).
 
     A state that carries its W (``state.weights``: the estimator attaches it when a
@@ -605,13 +606,14 @@ def update_state(state, X, Y, eta, solver, horizon=1, compute_dtype="float64"):
     returned state then carries its own W too (the Woodbury form updates it, the
     Cholesky form solves it), so that the next prediction solves nothing.
     ``horizon`` is passed to :func:`choose_form`; the call's products run in
-    ``compute_dtype`` (W, when solved, is solved in float64).
+    ``compute_dtype`` (W, when solved, is solved in float64), ``X^T Y`` in
+    ``cross_dtype`` (default: ``compute_dtype``).
     """
     predicting = state.weights is not None
     form = choose_form(state, X.shape[0], solver, predicting, horizon)
     if form == "woodbury":
-        return woodbury_update(state, X, Y, eta, compute_dtype)
-    updated = gram_update(state, X, Y, eta, compute_dtype)
+        return woodbury_update(state, X, Y, eta, compute_dtype, cross_dtype)
+    updated = gram_update(state, X, Y, eta, compute_dtype, cross_dtype)
     if predicting:
         updated = updated.replaced(weights=solve_weights(updated))
     return updated

@@ -120,6 +120,17 @@ def test_float32_compute_keeps_a_float64_exactly_symmetric_state(estimator, solv
         assert state.cross.dtype == np.float64 and state.weights.dtype == np.float64
 
 
+@pytest.mark.parametrize("solver", ["cholesky", "woodbury"])
+def test_float32_compute_sums_one_hot_targets_in_float64(solver):
+    """Small calls' one-hot targets are dense; their ``Z^T Y`` is still float64 (exact sums)."""
+    calls = _calls(seed=4, n_calls=12)
+    est = _stream(AnalyticClassifier(solver=solver, compute_dtype="float32"), calls)
+    X = np.concatenate([X for X, _ in calls])
+    y = np.concatenate([y for _, y in calls])
+    (state,) = est._snapshot.components
+    assert _relative(state.cross, l2_rows(X).T @ np.eye(N_CLASSES)[y]) < 1e-13
+
+
 def test_float32_sums_are_float64_and_symmetric():
     """The sums path of ``dask_partial_fit`` (``ComponentRows.sums``): Gram and cross products."""
     rng = np.random.default_rng(3)

@@ -33,6 +33,7 @@ import functools
 import math
 import os
 import time
+
 import numpy as np
 from scipy import linalg, sparse
 from scipy.linalg import blas, lapack
@@ -106,8 +107,9 @@ def blas_threads(flops, symmetric=False, xp=np):
     general product, below ``SMALL_SYMMETRIC_FLOPS`` for ``symmetric`` work (a Gram
     product, a Cholesky factor, triangular solves), which OpenBLAS parallelizes
     worse, or below ``IDLE_SMALL_SYMMETRIC_FLOPS`` for those when the machine has
-    an idle core (:func:`machine_has_idle_core`). Multi-threaded OpenBLAS on small matrices spends its time synchronizing
-    its threads, and on a busy machine waiting for a core (a 384 x 384 Cholesky
+    an idle core (:func:`machine_has_idle_core`). Multi-threaded OpenBLAS on small
+    matrices spends its time synchronizing its threads, and on a busy machine
+    waiting for a core (a 384 x 384 Cholesky
     solve has been seen to take 1.4 s on 2 threads against 11 ms on one). Larger
     work keeps the libraries' own thread count. The BLAS libraries are found once
     with ``threadpoolctl`` (a scan of the loaded libraries, about 1 ms); the
@@ -212,10 +214,11 @@ class RLSState:
 
     def __getstate__(self):
         # Each matrix once: its triangle, and whether that is all that is up to date.
+        given = [self.__dict__.get(name) is getattr(self, f"{name}_lower") for name in ("precision", "inverse")]
         return {
             "precision_lower": self.precision_lower,
             "inverse_lower": self.inverse_lower,
-            "lower_only": [self.__dict__.get(name) is not self.__dict__.get(f"{name}_lower") for name in ("precision", "inverse")],
+            "lower_only": [not full for full in given],
             "cross": self.cross,
             "weights": self.weights,
         }
@@ -407,9 +410,9 @@ def _plus_gram_of_rows(matrix, rows, alpha):
 
     ``?syrk`` on lower triangles only (B d^2 flops, half a general product's): in
     place in a copy of ``matrix`` for float64 ``rows``; a float32
-    ``alpha rows^T rows`` is added in float64. ``rows.T`` is Fortran-ordered (d x B), so BLAS takes it
-    without a copy, and the "upper" triangle of the Fortran-ordered
-    ``matrix.T`` is the row-major lower one.
+    ``alpha rows^T rows`` is added in float64. ``rows.T`` is Fortran-ordered
+    (d x B), so BLAS takes it without a copy, and the "upper" triangle of the
+    Fortran-ordered ``matrix.T`` is the row-major lower one.
     """
     if rows.dtype == np.float64:
         return blas.dsyrk(alpha, rows.T, beta=1.0, c=matrix.copy().T, lower=0, overwrite_c=1).T
@@ -511,7 +514,8 @@ def _mirror_lower(matrix, block=32):
 
     By blocks of ``block`` rows: each block of the lower triangle is copied,
     transposed, onto its mirror image, so that the copy reads and writes memory
-    in runs (about 55 us at d = 384, against 130 us for ``np.triu`` alone).
+    in runs (0.05 to 0.15 ms at d = 384 here, about what ``np.triu`` alone costs;
+    fancy-indexed copies of the triangle took 0.27 ms).
     """
     size = matrix.shape[0]
     for start in range(0, size, block):
@@ -637,7 +641,7 @@ def solve_weights(state):
 
 
 def _cho_solve_lower(matrix, rhs):
-    """``matrix^{-1} rhs`` for a symmetric positive definite numpy ``matrix`` of which only the lower triangle is read.
+    """``matrix^{-1} rhs`` for a symmetric positive definite numpy ``matrix``, reading its lower triangle.
 
     LAPACK's Cholesky factor and solve (``dpotrf``, ``dpotrs``) on the
     Fortran-ordered ``matrix.T``, whose "upper" triangle is the row-major lower

@@ -223,7 +223,7 @@ class AnalyticState:
             return self
         components = tuple(
             _rls.RLSState(
-                precision=None if s.precision is None else _posterior.shift_precision(s.precision, self.reg, reg),
+                precision=_posterior.shift_precision(s.precision, self.reg, reg) if s.has_precision else None,
                 inverse=_posterior.shift_inverse(s.inverse, self.reg, reg) if s.has_inverse else None,
                 cross=s.cross,
             )
@@ -290,12 +290,13 @@ class AnalyticState:
         column norms weighted by their mass of the class:
         ``n_c = sum_k pi_kc ||W_k[:, c]||``, ``pi_kc = m_kc / sum_j m_jc``. See
         :meth:`logits` for why. A class never learned has zero columns (and scale 1).
-        The scale multiplies the logits rather than the columns, so that a new
-        state's first prediction of a few rows costs d C flops, not a scaled copy
-        of every W_k.
+        The scale multiplies the logits rather than the columns: a new state's
+        first prediction of a few rows then costs the column norms, not a scaled
+        copy of every W_k as well.
         """
         reg = self.reg if reg is None else float(reg)
-        key = _cache_key("logit_weights", reg)
+        # Not "logit_weights": a snapshot saved before held scaled columns under that key.
+        key = _cache_key("logit_scales", reg)
         if key not in self.solved:
             self.solved[key] = _logit_weights(self.weights(reg), self.class_mass)
         return self.solved[key]

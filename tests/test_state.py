@@ -44,3 +44,15 @@ def test_snapshot_reads_its_calls_in_order():
     est.partial_fit(X[:10], y[:10])
     assert est._snapshot.classes is previous.classes
     assert est._snapshot.centers is previous.centers
+
+
+def test_a_cache_entry_of_the_earlier_logit_weights_layout_is_not_read():
+    # Snapshots saved before cached the scaled columns W / n under "logit_weights@...";
+    # the logits now read (W, 1 / n) under another key, and ignore such an entry.
+    rng = np.random.default_rng(1)
+    X, y = rng.normal(size=(40, 6)), np.arange(40) % 4
+    est = AnalyticClassifier().fit(X, y)
+    expected = est.decision_function(X)
+    fresh = AnalyticClassifier().fit(X, y)
+    fresh._snapshot.solved["logit_weights@reg=0.1"] = (np.zeros((6, 4)),)
+    np.testing.assert_array_equal(fresh.decision_function(X), expected)

@@ -169,8 +169,9 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         against 1e-14 in float64. On one OpenBLAS thread the float32 Gram product, its
         casts included, ran 1.6 to 1.75 times faster than float64 at B = 256 to 2048
         (1.15 at B = 32), and a whole predict-ready call of ``solver="auto"``
-        (validation, normalization and the float64 W solve included) 1.07 times faster
-        at d = 384, B = 32 to 1.2 times at d = 1024, B = 2048. Works on array API inputs
+        (validation, normalization and the float64 W solve included) 1.04 to 1.14
+        times faster at d = 384, B = 32 to 256, 1.27 at B = 2048 and 1.46 at d = 1024
+        (``python -m benchmarks speed``, one thread). Works on array API inputs
         too (the products in float32 on the arrays' device). ``solver="auto"`` chooses
         the form by float64 flop counts either way.
 

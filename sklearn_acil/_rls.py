@@ -68,7 +68,8 @@ SMALL_SYMMETRIC_FLOPS = 2e9
 # Everything smaller stays on one thread even then: a call's small operations
 # alternate between numpy's and scipy's OpenBLAS (each wheel ships its own), and with
 # both on 2 threads their idle workers spin on the cores the other needs (a 32-row
-# call at d = 384 took 12.9 ms instead of 2.2 ms, alone on the machine).
+# call at d = 384 took 15.4 ms instead of 1.37 ms with these limits, alone on the
+# machine: `python tools/blas_threads_speed.py`).
 IDLE_SMALL_SYMMETRIC_FLOPS = 3e8
 
 _blas_libraries = None

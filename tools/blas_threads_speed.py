@@ -1,0 +1,86 @@
+"""A predict-ready stream with the library's BLAS thread limits against none, alternating.
+
+``sklearn_acil._rls.blas_threads`` keeps small dense work on one BLAS thread. This
+measures what that is worth on the machine at hand: one process, BLAS allowed
+``--threads`` threads, two estimators streaming the same calls (``partial_fit`` of B
+rows, then ``decision_function`` of one row), turn by turn: one with the library's
+thresholds, one with every operation left on the library's threads (the thresholds set
+to 0 for its turns). Prints the fastest turn's rows/s of each and their ratio::
+
+    PYTHONPATH=$PWD python tools/blas_threads_speed.py --threads 2 --batches 32 256 2048
+
+On the project's 2-core machine, alone on it (load average about 1.4), d = 384 on 2
+BLAS threads: B = 32 ran 1.37 ms a call with the limits and 15.4 ms without, B = 256
+4.0 and 8.0 ms, B = 2048 15.2 and 15.7 ms (on 1 thread the two are the same, as they
+should be). A call's products alternate between numpy's and scipy's OpenBLAS, and
+the idle workers of each spin on the cores the other needs.
+"""
+
+import argparse
+import time
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from sklearn_acil import AnalyticClassifier, _rls
+
+_THRESHOLDS = ("SMALL_PRODUCT_FLOPS", "SMALL_SYMMETRIC_FLOPS", "IDLE_SMALL_SYMMETRIC_FLOPS")
+
+
+def _turn(est, calls, classes, limited):
+    """Seconds for one pass over ``calls``, with the library's thresholds or none."""
+    saved = {name: getattr(_rls, name) for name in _THRESHOLDS}
+    if not limited:
+        for name in _THRESHOLDS:
+            setattr(_rls, name, 0.0)
+    try:
+        start = time.perf_counter()
+        for X, y in calls:
+            est.partial_fit(X, y, classes=classes)
+            est.decision_function(X[:1])
+        return time.perf_counter() - start
+    finally:
+        for name, value in saved.items():
+            setattr(_rls, name, value)
+
+
+def measure(d, n_classes, batch, rounds, turn_rows=2048, seed=0):
+    """Fastest seconds per call with and without the limits, turns alternating."""
+    rng = np.random.default_rng(seed)
+    centers = rng.normal(size=(n_classes, d))
+    calls = []
+    for _ in range(max(1, turn_rows // batch)):
+        y = rng.integers(0, n_classes, batch)
+        calls.append((centers[y] + rng.normal(size=(batch, d)), y))
+    classes = np.arange(n_classes)
+    estimators = {True: AnalyticClassifier(), False: AnalyticClassifier()}
+    for limited, est in estimators.items():
+        _turn(est, calls, classes, limited)  # warm-up: auto settles on its form
+    best = {True: np.inf, False: np.inf}
+    for round_ in range(rounds):
+        for limited in ((True, False) if round_ % 2 == 0 else (False, True)):
+            best[limited] = min(best[limited], _turn(estimators[limited], calls, classes, limited) / len(calls))
+    return best
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--d", type=int, default=384)
+    parser.add_argument("--classes", type=int, default=100)
+    parser.add_argument("--batches", type=int, nargs="+", default=[32, 256, 2048])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--rounds", type=int, default=5)
+    args = parser.parse_args()
+    with threadpool_limits(limits=args.threads, user_api="blas"):
+        for batch in args.batches:
+            seconds = measure(args.d, args.classes, batch, args.rounds)
+            print(
+                f"d={args.d} C={args.classes} B={batch} BLAS threads={args.threads}: "
+                f"with the limits {batch / seconds[True]:,.0f} rows/s ({seconds[True] * 1e3:.2f} ms a call), "
+                f"without {batch / seconds[False]:,.0f} rows/s ({seconds[False] * 1e3:.2f} ms), "
+                f"without / with time {seconds[False] / seconds[True]:.2f}"
+            )
+
+
+if __name__ == "__main__":
+    main()

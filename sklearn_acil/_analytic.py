@@ -163,7 +163,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         solved (Cholesky form) in float64; ``unlearn``, ``merge``, ``select_reg``, the
         call's teacher (Eq. 7) and predictions compute in float64. Measured against the
         float64 closed form (joint ridge solve) after 50 predict-ready calls at d = 384,
-        C = 100 (Gaussian classes): 6e-8 to 2e-7 relative on W and on
+        C = 100 (Gaussian classes; ``python tools/float32_error.py``): 5e-8 to 2e-7 relative on W and on
         ``decision_function`` in the Cholesky form (2e-7 at d = 1024), 5e-7 to 8e-7 in
         the Woodbury form at B = 32 to 256 and 1.5e-6 at B = 2048 (8e-6 after 10 calls),
         against 1e-14 in float64. On one OpenBLAS thread the float32 Gram product, its

@@ -1,0 +1,102 @@
+"""A predict-ready stream of an earlier revision's package against this tree's, alternating.
+
+The earlier package is taken from git (``git archive REV sklearn_acil``) into a
+temporary directory under another name, so that both import side by side in one
+process. Both stream the same calls (``partial_fit`` of B rows, then
+``decision_function`` of one row) turn by turn, on one BLAS thread by default; prints
+the fastest turn's time per call of each and the speed-up::
+
+    PYTHONPATH=$PWD python tools/ab_speed.py 81e551a --d 384 --batches 32 256 2048
+
+Run from the repository's root (git must know ``REV``).
+"""
+
+import argparse
+import importlib
+import pathlib
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+
+import numpy as np
+import scipy.linalg  # noqa: F401  (loaded first, so that the thread limit reaches its BLAS)
+from threadpoolctl import threadpool_limits
+
+import sklearn_acil
+
+EARLIER_NAME = "sklearn_acil_earlier"
+
+
+def import_revision(revision, directory):
+    """The package ``sklearn_acil`` of git ``revision``, imported as :data:`EARLIER_NAME`.
+
+    It imports itself by relative imports only, so a renamed copy stands alone.
+    """
+    archive = subprocess.run(
+        ["git", "archive", "--format=tar", revision, "sklearn_acil"], check=True, capture_output=True
+    ).stdout
+    path = pathlib.Path(directory)
+    with tempfile.TemporaryFile() as handle:
+        handle.write(archive)
+        handle.seek(0)
+        with tarfile.open(fileobj=handle) as tar:
+            tar.extractall(path, filter="data")
+    (path / "sklearn_acil").rename(path / EARLIER_NAME)
+    sys.path.insert(0, str(path))
+    return importlib.import_module(EARLIER_NAME)
+
+
+def _turn(est, calls, classes):
+    start = time.perf_counter()
+    for X, y in calls:
+        est.partial_fit(X, y, classes=classes)
+        est.decision_function(X[:1])
+    return (time.perf_counter() - start) / len(calls)
+
+
+def measure(packages, d, n_classes, batch, rounds, turn_rows=2048, seed=0):
+    """Fastest seconds per call of each package's ``AnalyticClassifier``, turns alternating."""
+    rng = np.random.default_rng(seed)
+    centers = rng.normal(size=(n_classes, d))
+    calls = []
+    for _ in range(max(1, turn_rows // batch)):
+        y = rng.integers(0, n_classes, batch)
+        calls.append((centers[y] + rng.normal(size=(batch, d)), y))
+    classes = np.arange(n_classes)
+    estimators = {name: package.AnalyticClassifier() for name, package in packages.items()}
+    for est in estimators.values():
+        _turn(est, calls, classes)  # warm-up: auto settles on its form
+    best = dict.fromkeys(estimators, np.inf)
+    names = list(estimators)
+    for round_ in range(rounds):
+        for name in names if round_ % 2 == 0 else names[::-1]:
+            best[name] = min(best[name], _turn(estimators[name], calls, classes))
+    return best
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("revision", help="the earlier git revision, e.g. a commit hash")
+    parser.add_argument("--d", type=int, default=384)
+    parser.add_argument("--classes", type=int, default=100)
+    parser.add_argument("--batches", type=int, nargs="+", default=[32, 256, 2048])
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--rounds", type=int, default=15)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as directory:
+        packages = {args.revision: import_revision(args.revision, directory), "this tree": sklearn_acil}
+        with threadpool_limits(limits=args.threads, user_api="blas"):
+            for batch in args.batches:
+                best = measure(packages, args.d, args.classes, batch, args.rounds)
+                earlier, now = best[args.revision], best["this tree"]
+                print(
+                    f"d={args.d} C={args.classes} B={batch} BLAS threads={args.threads}: "
+                    f"{args.revision} {earlier * 1e6:,.0f} us a call, this tree {now * 1e6:,.0f} us, "
+                    f"speed-up {earlier / now:.2f}"
+                )
+
+
+if __name__ == "__main__":
+    main()

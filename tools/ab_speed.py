@@ -18,10 +18,10 @@ import subprocess
 import sys
 import tarfile
 import tempfile
-import time
 
 import numpy as np
 import scipy.linalg  # noqa: F401  (loaded first, so that the thread limit reaches its BLAS)
+from _stream import gaussian_calls, stream
 from threadpoolctl import threadpool_limits
 
 import sklearn_acil
@@ -48,31 +48,18 @@ def import_revision(revision, directory):
     return importlib.import_module(EARLIER_NAME)
 
 
-def _turn(est, calls, classes):
-    start = time.perf_counter()
-    for X, y in calls:
-        est.partial_fit(X, y, classes=classes)
-        est.decision_function(X[:1])
-    return (time.perf_counter() - start) / len(calls)
-
-
 def measure(packages, d, n_classes, batch, rounds, turn_rows=2048, seed=0):
     """Fastest seconds per call of each package's ``AnalyticClassifier``, turns alternating."""
-    rng = np.random.default_rng(seed)
-    centers = rng.normal(size=(n_classes, d))
-    calls = []
-    for _ in range(max(1, turn_rows // batch)):
-        y = rng.integers(0, n_classes, batch)
-        calls.append((centers[y] + rng.normal(size=(batch, d)), y))
+    calls = gaussian_calls(d, n_classes, batch, max(1, turn_rows // batch), seed)
     classes = np.arange(n_classes)
     estimators = {name: package.AnalyticClassifier() for name, package in packages.items()}
     for est in estimators.values():
-        _turn(est, calls, classes)  # warm-up: auto settles on its form
+        stream(est, calls, classes)  # warm-up: auto settles on its form
     best = dict.fromkeys(estimators, np.inf)
     names = list(estimators)
     for round_ in range(rounds):
         for name in names if round_ % 2 == 0 else names[::-1]:
-            best[name] = min(best[name], _turn(estimators[name], calls, classes))
+            best[name] = min(best[name], stream(estimators[name], calls, classes))
     return best
 
 

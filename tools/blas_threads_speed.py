@@ -17,9 +17,9 @@ the idle workers of each spin on the cores the other needs.
 """
 
 import argparse
-import time
 
 import numpy as np
+from _stream import gaussian_calls, stream
 from threadpoolctl import threadpool_limits
 
 from sklearn_acil import AnalyticClassifier, _rls
@@ -28,17 +28,13 @@ _THRESHOLDS = ("SMALL_PRODUCT_FLOPS", "SMALL_SYMMETRIC_FLOPS", "IDLE_SMALL_SYMME
 
 
 def _turn(est, calls, classes, limited):
-    """Seconds for one pass over ``calls``, with the library's thresholds or none."""
+    """Seconds per call of one pass over ``calls``, with the library's thresholds or none."""
     saved = {name: getattr(_rls, name) for name in _THRESHOLDS}
     if not limited:
         for name in _THRESHOLDS:
             setattr(_rls, name, 0.0)
     try:
-        start = time.perf_counter()
-        for X, y in calls:
-            est.partial_fit(X, y, classes=classes)
-            est.decision_function(X[:1])
-        return time.perf_counter() - start
+        return stream(est, calls, classes)
     finally:
         for name, value in saved.items():
             setattr(_rls, name, value)
@@ -46,12 +42,7 @@ def _turn(est, calls, classes, limited):
 
 def measure(d, n_classes, batch, rounds, turn_rows=2048, seed=0):
     """Fastest seconds per call with and without the limits, turns alternating."""
-    rng = np.random.default_rng(seed)
-    centers = rng.normal(size=(n_classes, d))
-    calls = []
-    for _ in range(max(1, turn_rows // batch)):
-        y = rng.integers(0, n_classes, batch)
-        calls.append((centers[y] + rng.normal(size=(batch, d)), y))
+    calls = gaussian_calls(d, n_classes, batch, max(1, turn_rows // batch), seed)
     classes = np.arange(n_classes)
     estimators = {True: AnalyticClassifier(), False: AnalyticClassifier()}
     for limited, est in estimators.items():
@@ -59,7 +50,7 @@ def measure(d, n_classes, batch, rounds, turn_rows=2048, seed=0):
     best = {True: np.inf, False: np.inf}
     for round_ in range(rounds):
         for limited in ((True, False) if round_ % 2 == 0 else (False, True)):
-            best[limited] = min(best[limited], _turn(estimators[limited], calls, classes, limited) / len(calls))
+            best[limited] = min(best[limited], _turn(estimators[limited], calls, classes, limited))
     return best
 
 

@@ -11,6 +11,7 @@ figures in ``AnalyticClassifier``'s ``compute_dtype`` docstring come from::
 import argparse
 
 import numpy as np
+from _stream import gaussian_calls, stream
 
 from sklearn_acil import AnalyticClassifier
 
@@ -19,12 +20,7 @@ SOLVERS = ("cholesky", "woodbury", "auto")
 
 def stream_errors(d, n_classes, batch, n_calls, seed=0):
     """``{(solver, compute_dtype): max |W - W_closed| / max |W_closed|}`` after ``n_calls`` calls."""
-    rng = np.random.default_rng(seed)
-    centers = rng.normal(size=(n_classes, d))
-    calls = []
-    for _ in range(n_calls):
-        y = rng.integers(0, n_classes, batch)
-        calls.append((centers[y] + rng.normal(size=(batch, d)), y))
+    calls = gaussian_calls(d, n_classes, batch, n_calls, seed)
     X = np.concatenate([X for X, _ in calls])
     y = np.concatenate([y for _, y in calls])
     Z = X / np.linalg.norm(X, axis=1, keepdims=True)
@@ -33,9 +29,7 @@ def stream_errors(d, n_classes, batch, n_calls, seed=0):
     for solver in SOLVERS:
         for compute_dtype in ("float32", "float64"):
             est = AnalyticClassifier(solver=solver, compute_dtype=compute_dtype)
-            for X_call, y_call in calls:
-                est.partial_fit(X_call, y_call, classes=np.arange(n_classes))
-                est.decision_function(X_call[:1])
+            stream(est, calls, np.arange(n_classes))
             (weights,) = est._snapshot.weights()
             errors[solver, compute_dtype] = np.abs(weights - closed_form).max() / np.abs(closed_form).max()
     return errors
@@ -47,8 +41,8 @@ def main():
     parser.add_argument("--classes", type=int, default=100)
     parser.add_argument("--streams", default="32x50,256x50,2048x50,2048x10", help="B x calls, comma-separated")
     args = parser.parse_args()
-    for stream in args.streams.split(","):
-        batch, n_calls = (int(part) for part in stream.split("x"))
+    for spec in args.streams.split(","):
+        batch, n_calls = (int(part) for part in spec.split("x"))
         errors = stream_errors(args.d, args.classes, batch, n_calls)
         cells = ", ".join(f"{solver}/{dtype} {error:.1e}" for (solver, dtype), error in errors.items())
         print(f"d={args.d} C={args.classes} B={batch}, {n_calls} calls: {cells}")

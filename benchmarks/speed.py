@@ -458,6 +458,19 @@ def _torch_available():
     return importlib.util.find_spec("torch") is not None
 
 
+# Seconds of rest before each timed turn. A multi-threaded BLAS or OpenMP pool keeps
+# its idle workers spinning for a while after its last operation (OpenBLAS's default
+# is 2^28 cycles, about 0.1 s); without the rest they take the cores of the next
+# contestant, which uses another pool (numpy's, scipy's and torch's are three): on 2
+# threads at d = 384, B = 2048, one call's Gram product took 5 to 59 ms instead of
+# 4 to 9 ms, and "ours auto" came out at 0.57 of the Gram bound instead of 0.9.
+SETTLE_SECONDS = 0.2
+
+
+def _settle():
+    time.sleep(SETTLE_SECONDS)
+
+
 def _square_gemm(size, rng, device=None):
     """A closure timing one ``size`` x ``size`` float64 GEMM; returns its flop/s.
 
@@ -471,6 +484,7 @@ def _square_gemm(size, rng, device=None):
     synchronize = _synchronizer(device)
 
     def rate():
+        _settle()
         synchronize()
         started = time.perf_counter()
         A @ B
@@ -506,9 +520,11 @@ def cuda_available():
 def _side_by_side_config(d, batch, names, n_classes, rounds, turn_rows, gemm, progress, contestants=None, device=None):
     """Best rows/s of each contestant and the best GEMM rate, alternating turn by turn.
 
-    A turn runs ``ceil(turn_rows / B)`` calls of one contestant and is timed as a
-    whole (up to the device's synchronisation, on a GPU); the contestants' order
-    rotates from round to round so that none always follows the same neighbour.
+    A turn rests :data:`SETTLE_SECONDS` (so that the previous contestant's idle
+    threads have stopped spinning), makes one untimed call, then runs
+    ``ceil(turn_rows / B)`` calls of one contestant timed as a whole (up to the
+    device's synchronisation, on a GPU): the steady state of a running stream. The
+    contestants' order rotates from round to round so that none is always first.
     Every contestant keeps streaming into its own state across rounds, after one
     untimed warm-up turn (so that ``auto`` has settled on its form).
     """
@@ -519,12 +535,17 @@ def _side_by_side_config(d, batch, names, n_classes, rounds, turn_rows, gemm, pr
     counters = dict.fromkeys(names, 0)
     synchronize = _synchronizer(device)
 
+    def step(name):
+        steps[name](counters[name])
+        counters[name] += 1
+
     def turn(name):
+        _settle()
+        step(name)  # untimed: caches and clock back to a running stream's
         synchronize()
         started = time.perf_counter()
         for _ in range(calls):
-            steps[name](counters[name])
-            counters[name] += 1
+            step(name)
         synchronize()
         return calls * batch / (time.perf_counter() - started)
 

@@ -467,12 +467,8 @@ def _torch_available():
 SETTLE_SECONDS = 0.2
 
 
-def _settle():
-    time.sleep(SETTLE_SECONDS)
-
-
-def _square_gemm(size, rng, device=None):
-    """A closure timing one ``size`` x ``size`` float64 GEMM; returns its flop/s.
+def _square_gemm(size, rng, device=None, settle=0.0):
+    """A closure timing one ``size`` x ``size`` float64 GEMM, after ``settle`` s of rest; returns its flop/s.
 
     numpy's without a ``device``; else torch's on that device, synchronised.
     """
@@ -484,7 +480,7 @@ def _square_gemm(size, rng, device=None):
     synchronize = _synchronizer(device)
 
     def rate():
-        _settle()
+        time.sleep(settle)
         synchronize()
         started = time.perf_counter()
         A @ B
@@ -517,10 +513,12 @@ def cuda_available():
     return torch.cuda.is_available()
 
 
-def _side_by_side_config(d, batch, names, n_classes, rounds, turn_rows, gemm, progress, contestants=None, device=None):
+def _side_by_side_config(
+    d, batch, names, n_classes, rounds, turn_rows, gemm, progress, contestants=None, device=None, settle=SETTLE_SECONDS
+):
     """Best rows/s of each contestant and the best GEMM rate, alternating turn by turn.
 
-    A turn rests :data:`SETTLE_SECONDS` (so that the previous contestant's idle
+    A turn rests ``settle`` seconds (so that the previous contestant's idle
     threads have stopped spinning), makes one untimed call, then runs
     ``ceil(turn_rows / B)`` calls of one contestant timed as a whole (up to the
     device's synchronisation, on a GPU): the steady state of a running stream. The
@@ -540,7 +538,7 @@ def _side_by_side_config(d, batch, names, n_classes, rounds, turn_rows, gemm, pr
         counters[name] += 1
 
     def turn(name):
-        _settle()
+        time.sleep(settle)
         step(name)  # untimed: caches and clock back to a running stream's
         synchronize()
         started = time.perf_counter()
@@ -572,6 +570,7 @@ def side_by_side(
     memory=(1024, 2048, 50),
     progress=True,
     device=None,
+    settle=SETTLE_SECONDS,
 ):
     """Our streaming paths against the public ACIL code's form, at every (d, B) and thread count.
 
@@ -601,6 +600,8 @@ def side_by_side(
         :data:`DEVICE_CONTESTANTS`, every input a tensor on that device, ours with
         ``array_api_dispatch`` on; the GEMM rate is the device's; ``memory`` is
         not measured (peak resident memory says nothing of a device's).
+    settle : float
+        Seconds of rest before each timed turn and GEMM (:data:`SETTLE_SECONDS`).
 
     Returns
     -------
@@ -629,7 +630,7 @@ def side_by_side(
         else:
             import torch  # noqa: F401  (imported first, so that limited_threads limits it too)
     rng = np.random.default_rng(1)
-    gemm = _square_gemm(gemm_size, rng, device=device)
+    gemm = _square_gemm(gemm_size, rng, device=device, settle=settle)
     rows = []
     bar = tqdm(total=len(threads) * len(configs) * rounds, desc="speed, side by side", unit="round", disable=not progress)
     with bar, dispatch:
@@ -638,10 +639,12 @@ def side_by_side(
                 for d, batch in configs:
                     bar.set_postfix_str(f"threads={n_threads} d={d} B={batch}")
                     best, rate, calls = _side_by_side_config(
-                        d, batch, names, n_classes, rounds, turn_rows, gemm, bar, contestants, device
+                        d, batch, names, n_classes, rounds, turn_rows, gemm, bar, contestants, device, settle
                     )
                     rows.append(_side_by_side_row(d, batch, n_threads, calls, best, rate))
-    config = {"n_classes": n_classes, "rounds": rounds, "turn_rows": turn_rows, "gemm_size": gemm_size}
+    config = {
+        "n_classes": n_classes, "rounds": rounds, "turn_rows": turn_rows, "gemm_size": gemm_size, "settle": settle,
+    }
     if device is not None:
         config["device"] = str(device)
     result = {
@@ -822,7 +825,8 @@ def render_side_by_side(result):
     )
     lines = [
         f"Side by side with the public ACIL code's form ({where}C={c['n_classes']}, float64 state unless named; "
-        f"fastest of {c['rounds']} alternating turns of about {c['turn_rows']} rows; "
+        f"fastest of {c['rounds']} alternating turns of about {c['turn_rows']} rows, each after "
+        f"{c.get('settle', 0.0):g} s of rest and one untimed call; "
         "predict-ready = partial_fit, then decision_function on one row; float32 compute = "
         "compute_dtype='float32', float32 products into the float64 state):",
         "",
@@ -944,6 +948,10 @@ def build_parser():
     side.add_argument("--thread-counts", type=_int_list, default=[1, 2], help="thread counts to run each pair with (default 1,2)")
     side.add_argument("--rounds", type=int, default=5, help="alternating timed turns of each contestant (default 5)")
     side.add_argument("--turn-rows", type=int, default=2048, help="rows per turn (default 2048)")
+    side.add_argument(
+        "--settle", type=float, default=SETTLE_SECONDS,
+        help=f"seconds of rest before each timed turn (default {SETTLE_SECONDS}; see SETTLE_SECONDS)",
+    )
     side.add_argument("--memory-config", type=_config_list, default=[(1024, 2048)], help="DxB of the peak-memory stream")
     side.add_argument("--memory-calls", type=int, default=50, help="calls of the peak-memory stream (default 50; 0 skips it)")
     parser.add_argument(
@@ -969,6 +977,9 @@ def main(argv=None):
     sizes += [*args.memory_rows, *args.thread_counts, *(v for pair in args.configs + args.memory_config for v in pair)]
     if min(sizes) < 1 or args.memory_calls < 0 or any(len(pair) != 2 for pair in args.configs + args.memory_config):
         logger.error("All sizes must be positive.")
+        return 2
+    if not 0.0 <= args.settle <= 60.0:
+        logger.error("--settle must be between 0 and 60 seconds.")
         return 2
     if args.device == "cuda":
         problem = _cuda_run_problem(args)
@@ -1020,6 +1031,7 @@ def _side_by_side_options(args):
         turn_rows=args.turn_rows,
         gemm_size=args.gemm_size,
         progress=not args.no_progress,
+        settle=args.settle,
     )
 
 

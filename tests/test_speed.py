@@ -87,7 +87,7 @@ def test_render_has_targets(tiny_result):
 def test_speed_command_writes_files(tmp_path, capsys):
     argv = ["--d", "8", "--batch", "32", "--classes", "4", "--calls", "2", "--slow-calls", "1"]
     argv += ["--memory-rows", "40,80", "--gemm-size", "32", "--out", str(tmp_path)]
-    argv += ["--configs", "8x4", "--thread-counts", "1", "--rounds", "1", "--turn-rows", "4", "--memory-calls", "0"]
+    argv += ["--configs", "8x4", "--thread-counts", "1", "--rounds", "1", "--turn-rows", "4", "--memory-calls", "0", "--settle", "0"]
     assert main(argv + ["--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "rows_per_s" in out and "Side by side with the public ACIL code's form" in out
@@ -101,6 +101,7 @@ def test_speed_command_rejects_bad_sizes(tmp_path):
     assert main(["--d", "0", "--out", str(tmp_path)]) == 2
     assert main(["--configs", "384x0", "--out", str(tmp_path)]) == 2
     assert main(["--thread-counts", "0", "--out", str(tmp_path)]) == 2
+    assert main(["--settle", "-1", "--out", str(tmp_path)]) == 2
 
 
 def test_speed_through_module_entry(tmp_path):
@@ -129,7 +130,8 @@ def test_public_form_stream_equals_ridge_on_all_rows():
 @pytest.fixture(scope="module")
 def tiny_side_by_side():
     return side_by_side(
-        configs=((8, 4), (6, 16)), threads=(1,), n_classes=3, rounds=2, turn_rows=8, gemm_size=16, memory=None, progress=False
+        configs=((8, 4), (6, 16)), threads=(1,), n_classes=3, rounds=2, turn_rows=8, gemm_size=16, memory=None, progress=False,
+        settle=0.0,
     )
 
 
@@ -223,7 +225,7 @@ def test_device_run_on_torch_cpu_reports_every_contestant(tmp_path):
     pytest.importorskip("torch")
     if not _core_takes_tensors():
         pytest.skip("AnalyticClassifier does not take array-API inputs yet (issue 15, deliverable 1)")
-    argv = ["--classes", "3", "--configs", "8x4,6x16", "--thread-counts", "1", "--rounds", "2", "--turn-rows", "8"]
+    argv = ["--classes", "3", "--configs", "8x4,6x16", "--thread-counts", "1", "--rounds", "2", "--turn-rows", "8", "--settle", "0"]
     args = build_parser().parse_args(argv + ["--gemm-size", "16", "--no-progress"])
     assert _device_run(args, tmp_path, "cpu") == 0
     payload = json.loads((tmp_path / "speed-cpu.json").read_text())

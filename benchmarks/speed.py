@@ -465,6 +465,10 @@ def _torch_available():
 # threads at d = 384, B = 2048, one call's Gram product took 5 to 59 ms instead of
 # 4 to 9 ms, and "ours auto" came out at 0.57 of the Gram bound instead of 0.9.
 SETTLE_SECONDS = 0.2
+# Seconds of untimed calls after the rest: the first calls after a rest run on a cold
+# core (at d = 384, B = 32, a turn after the rest and a single untimed call measured
+# about 0.65 of the rate of a running stream).
+WARM_UP_SECONDS = 0.1
 
 
 def _square_gemm(size, rng, device=None, settle=0.0):
@@ -519,7 +523,8 @@ def _side_by_side_config(
     """Best rows/s of each contestant and the best GEMM rate, alternating turn by turn.
 
     A turn rests ``settle`` seconds (so that the previous contestant's idle
-    threads have stopped spinning), makes one untimed call, then runs
+    threads have stopped spinning), makes untimed calls for :data:`WARM_UP_SECONDS`
+    after it (one call at least, and only that one without a rest), then runs
     ``ceil(turn_rows / B)`` calls of one contestant timed as a whole (up to the
     device's synchronisation, on a GPU): the steady state of a running stream. The
     contestants' order rotates from round to round so that none is always first.
@@ -539,7 +544,11 @@ def _side_by_side_config(
 
     def turn(name):
         time.sleep(settle)
-        step(name)  # untimed: caches and clock back to a running stream's
+        # Untimed calls after a rest (one at least): caches and clock back to a running stream's.
+        warm_until = time.perf_counter() + (WARM_UP_SECONDS if settle else 0.0)
+        step(name)
+        while time.perf_counter() < warm_until:
+            step(name)
         synchronize()
         started = time.perf_counter()
         for _ in range(calls):
@@ -644,6 +653,7 @@ def side_by_side(
                     rows.append(_side_by_side_row(d, batch, n_threads, calls, best, rate))
     config = {
         "n_classes": n_classes, "rounds": rounds, "turn_rows": turn_rows, "gemm_size": gemm_size, "settle": settle,
+        "warm_up": WARM_UP_SECONDS if settle else 0.0,
     }
     if device is not None:
         config["device"] = str(device)
@@ -826,7 +836,7 @@ def render_side_by_side(result):
     lines = [
         f"Side by side with the public ACIL code's form ({where}C={c['n_classes']}, float64 state unless named; "
         f"fastest of {c['rounds']} alternating turns of about {c['turn_rows']} rows, each after "
-        f"{c.get('settle', 0.0):g} s of rest and one untimed call; "
+        f"{c.get('settle', 0.0):g} s of rest and {c.get('warm_up', 0.0):g} s of untimed calls; "
         "predict-ready = partial_fit, then decision_function on one row; float32 compute = "
         "compute_dtype='float32', float32 products into the float64 state):",
         "",

@@ -17,6 +17,7 @@ API dispatch requires ``SCIPY_ARRAY_API=1``) is called directly.
 
 import numpy as np
 from scipy import linalg
+from scipy.linalg import lapack
 from sklearn.utils._array_api import (
     _is_numpy_namespace,
     _is_xp_namespace,
@@ -142,7 +143,14 @@ def add_to_diagonal(matrix, value, xp):
 def cholesky(matrix, xp, overwrite=False):
     """The lower Cholesky factor ``L`` of a symmetric positive definite matrix."""
     if xp is np:
-        return linalg.cholesky(matrix, lower=True, overwrite_a=overwrite, check_finite=False)
+        # LAPACK's potrf directly (scipy's cholesky wrapper costs ~50 us, more than the
+        # factor of a 32 x 32 matrix), on the Fortran-ordered ``matrix.T``: its upper
+        # triangle is the row-major lower one, and the upper factor's transpose is L.
+        potrf = lapack.spotrf if matrix.dtype == np.float32 else lapack.dpotrf
+        factor, info = potrf(matrix.T, lower=0, clean=1, overwrite_a=overwrite)
+        if info > 0:
+            raise np.linalg.LinAlgError(f"{info}-th leading minor of the array is not positive definite")
+        return factor.T
     return xp.linalg.cholesky(matrix)
 
 

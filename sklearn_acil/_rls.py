@@ -553,9 +553,10 @@ def _lower_solver(factor, xp=np, compute_dtype="float64"):
         factor = in_compute_dtype(factor, compute_dtype, xp)
         return lambda rhs: solve_triangular(factor, rhs, xp)
     if factor.shape[0] <= EXPLICIT_FACTOR_INVERSE_ROWS:
-        factor_inverse, info = lapack.dtrtri(factor, lower=1)
+        # On the Fortran-ordered factor.T (upper): no copy; its inverse's transpose is L^{-1}.
+        factor_inverse, info = lapack.dtrtri(factor.T, lower=0)
         if info == 0:
-            factor_inverse = in_compute_dtype(factor_inverse, compute_dtype)
+            factor_inverse = in_compute_dtype(factor_inverse.T, compute_dtype)
             return lambda rhs: factor_inverse @ rhs
     factor = in_compute_dtype(factor, compute_dtype)
     return lambda rhs: linalg.solve_triangular(factor, rhs, lower=True, check_finite=False)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from sklearn_acil import _rls
+from sklearn_acil._array_api import cholesky
 
 
 def _rows(seed, n_rows, n_features=12, n_classes=5):
@@ -270,3 +271,20 @@ def test_small_work_runs_on_one_blas_thread(idle, monkeypatch):
             assert blas_threads() == {1}
         with _rls.blas_threads(symmetric_small, symmetric=True):
             assert blas_threads() == {2}
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_numpy_cholesky_is_the_lower_factor_read_from_the_lower_triangle(dtype):
+    # [[4, 2], [2, 5]] = L L^T with L = [[2, 0], [1, 2]]; the stale upper entry must not be read.
+    matrix = np.array([[4.0, -99.0], [2.0, 5.0]], dtype=dtype)
+    factor = cholesky(matrix.copy(), np, overwrite=True)
+    assert factor.dtype == dtype and factor.flags.c_contiguous
+    np.testing.assert_array_equal(factor, np.array([[2.0, 0.0], [1.0, 2.0]], dtype=dtype))
+    kept = matrix.copy()
+    cholesky(kept, np)
+    np.testing.assert_array_equal(kept, matrix)  # not overwritten unless asked
+
+
+def test_numpy_cholesky_of_an_indefinite_matrix_raises():
+    with pytest.raises(np.linalg.LinAlgError, match="2-th leading minor"):
+        cholesky(np.array([[1.0, 0.0], [2.0, 1.0]]), np)

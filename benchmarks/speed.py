@@ -783,9 +783,25 @@ def _ratio_cell(value, goal):
     return f"{value:.2f} ({'met' if value >= goal else 'NO'})"
 
 
-def _bound_cell(value, goal=None):
+def _bound_reading(value):
+    """What a ratio above 1 to the Gram bound means, or None for one at or below it.
+
+    The bound counts a Gram product as a GEMM's 2 B d^2 flops; our update runs BLAS's
+    symmetric rank-k update, B d^2 flops at about the GEMM rate, so ratios up to 2
+    are possible. Above 2 the bound was measured too low (a busy spell). Either way
+    a ratio above 1 is not counted as met (issue 17).
+    """
+    if value > 2.0:
+        return "above twice the bound: measurement error"
     if value > 1.0:
-        return f"{value:.2f} (above the bound: measurement error)"
+        return "above the bound, not counted: the symmetric update does half its flops"
+    return None
+
+
+def _bound_cell(value, goal=None):
+    reading = _bound_reading(value)
+    if reading:
+        return f"{value:.2f} ({reading})"
     if goal is None:
         return f"{value:.2f}"
     return f"{value:.2f} ({'met' if value >= goal else 'NO'})"
@@ -844,7 +860,8 @@ def render_side_by_side(result):
         "",
         speed.to_markdown(index=False),
         "",
-        "Ratios (the Gram bound is the GEMM rate measured in the same rounds, over 2 d^2):",
+        "Ratios (the Gram bound is the GEMM rate measured in the same rounds, over 2 d^2: a Gram product "
+        "counted as a GEMM; the symmetric one does half those flops):",
         "",
         ratios.to_markdown(index=False),
     ]
@@ -876,8 +893,8 @@ def _met(value, limit, above=True):
 
 
 def _bound_met(value, limit):
-    """A ratio to the Gram bound: above 1 the bound was measured too low (a busy spell)."""
-    return "measurement error (above the bound)" if value > 1.0 else _met(value, limit)
+    """A ratio to the Gram bound, met or not; above 1, why not counted (:func:`_bound_reading`)."""
+    return _bound_reading(value) or _met(value, limit)
 
 
 def render(result):

@@ -172,6 +172,9 @@ def test_missed_targets_counts_a_ratio_above_the_bound_as_missed(tiny_result):
     result["targets"]["memory_growth"] = 0.0
     assert missed_targets(result) == ["partial_fit (auto) / Gram bound = 2.23"]
     assert "measurement error" in render(result)
+    result["targets"]["auto_over_gram_bound"] = 1.3
+    assert missed_targets(result) == ["partial_fit (auto) / Gram bound = 1.30"]
+    assert "not counted: the symmetric update does half its flops" in render(result)
     row = {"d": 384, "batch": 2048, "threads": 1, "auto / gram bound": 0.9}
     row.update({f"predict-ready / {PUBLIC_F64}": 2.5, f"predict-ready / {PUBLIC_F32}": 0.9})
     result["targets"]["auto_over_gram_bound"] = 0.9

@@ -12,6 +12,7 @@ Run from the repository's root (git must know ``REV``).
 """
 
 import argparse
+import functools
 import importlib
 import pathlib
 import subprocess
@@ -21,7 +22,7 @@ import tempfile
 
 import numpy as np
 import scipy.linalg  # noqa: F401  (loaded first, so that the thread limit reaches its BLAS)
-from _stream import gaussian_calls, stream
+from _stream import add_stream_arguments, fastest_alternating, gaussian_calls, stream
 from threadpoolctl import threadpool_limits
 
 import sklearn_acil
@@ -53,24 +54,14 @@ def measure(packages, d, n_classes, batch, rounds, turn_rows=2048, seed=0):
     calls = gaussian_calls(d, n_classes, batch, max(1, turn_rows // batch), seed)
     classes = np.arange(n_classes)
     estimators = {name: package.AnalyticClassifier() for name, package in packages.items()}
-    for est in estimators.values():
-        stream(est, calls, classes)  # warm-up: auto settles on its form
-    best = dict.fromkeys(estimators, np.inf)
-    names = list(estimators)
-    for round_ in range(rounds):
-        for name in names if round_ % 2 == 0 else names[::-1]:
-            best[name] = min(best[name], stream(estimators[name], calls, classes))
-    return best
+    turns = {name: functools.partial(stream, est, calls, classes) for name, est in estimators.items()}
+    return fastest_alternating(turns, rounds)
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("revision", help="the earlier git revision, e.g. a commit hash")
-    parser.add_argument("--d", type=int, default=384)
-    parser.add_argument("--classes", type=int, default=100)
-    parser.add_argument("--batches", type=int, nargs="+", default=[32, 256, 2048])
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--rounds", type=int, default=15)
+    add_stream_arguments(parser, threads=1, rounds=15)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as directory:
         packages = {args.revision: import_revision(args.revision, directory), "this tree": sklearn_acil}

@@ -17,9 +17,10 @@ the idle workers of each spin on the cores the other needs.
 """
 
 import argparse
+import functools
 
 import numpy as np
-from _stream import gaussian_calls, stream
+from _stream import add_stream_arguments, fastest_alternating, gaussian_calls, stream
 from threadpoolctl import threadpool_limits
 
 from sklearn_acil import AnalyticClassifier, _rls
@@ -44,23 +45,15 @@ def measure(d, n_classes, batch, rounds, turn_rows=2048, seed=0):
     """Fastest seconds per call with and without the limits, turns alternating."""
     calls = gaussian_calls(d, n_classes, batch, max(1, turn_rows // batch), seed)
     classes = np.arange(n_classes)
-    estimators = {True: AnalyticClassifier(), False: AnalyticClassifier()}
-    for limited, est in estimators.items():
-        _turn(est, calls, classes, limited)  # warm-up: auto settles on its form
-    best = {True: np.inf, False: np.inf}
-    for round_ in range(rounds):
-        for limited in ((True, False) if round_ % 2 == 0 else (False, True)):
-            best[limited] = min(best[limited], _turn(estimators[limited], calls, classes, limited))
-    return best
+    turns = {
+        limited: functools.partial(_turn, AnalyticClassifier(), calls, classes, limited) for limited in (True, False)
+    }
+    return fastest_alternating(turns, rounds)
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--d", type=int, default=384)
-    parser.add_argument("--classes", type=int, default=100)
-    parser.add_argument("--batches", type=int, nargs="+", default=[32, 256, 2048])
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--rounds", type=int, default=5)
+    add_stream_arguments(parser, threads=2, rounds=5)
     args = parser.parse_args()
     with threadpool_limits(limits=args.threads, user_api="blas"):
         for batch in args.batches:

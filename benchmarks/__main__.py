@@ -3,6 +3,7 @@
 Usage::
 
     python -m benchmarks [run] [--quick] [--methods a,b] [--data digits | --features PATH] [--seeds N] [--out DIR]
+        [--train-session S] [--test-sessions A,B] [--n-places N]
     python -m benchmarks speed [...]
     python -m benchmarks dask-speed [...]
     python -m benchmarks conformance [...]
@@ -16,9 +17,11 @@ other than ``run`` live in their own modules (``benchmarks.speed``,
 also run as ``python -m benchmarks.<module>``.
 
 The exit status of ``run`` is 0 when everything asked for ran, 1 when a method
-failed, a method named in ``--methods`` could not run here or the data could not be
-loaded, 2 on a usage error (found before any training: unknown names, an empty
-``--methods``, a missing ``--features`` file, an unwritable ``--out``).
+failed, a method named in ``--methods`` could not run here or the built-in data could
+not be made, 2 on bad input, found before any training: unknown names, an empty
+``--methods``, an unwritable ``--out``, a ``--features`` table that is missing or that
+the loader refuses (the message names the file and the problem), sessions it does not
+have.
 
 This module imports only the standard library and the registry until the run
 starts, so that ``--help`` and ``--list`` answer at once; torch is imported only
@@ -74,7 +77,28 @@ def _add_run_arguments(parser):
         ),
     )
     source.add_argument(
-        "--features", metavar="PATH", help="your own feature table (Parquet, CSV or NPZ) instead of built-in data"
+        "--features",
+        metavar="PATH",
+        help=(
+            "your own feature table (Parquet, CSV or NPZ) instead of built-in data: columns session, split "
+            "(train/test), timestamp, f0000 ... and place (integer or string labels) or the positions x, y, heading"
+        ),
+    )
+    parser.add_argument(
+        "--train-session",
+        metavar="NAME",
+        help="with --features: the session whose split == train rows are learned (default: the only one that has any)",
+    )
+    parser.add_argument(
+        "--test-sessions",
+        metavar="A,B,...",
+        help="with --features: comma-separated sessions evaluated, in report order (default: every one with test rows)",
+    )
+    parser.add_argument(
+        "--n-places",
+        type=int,
+        metavar="N",
+        help="with --features and no place column: places quantized from the training positions (default: 100)",
     )
     parser.add_argument("--seeds", type=int, default=1, metavar="N", help="run seeds 0..N-1 and report mean and spread")
     parser.add_argument("--out", default="results", metavar="DIR", help="output directory (default: results)")
@@ -160,7 +184,19 @@ def _load_bunch(args):
     from sklearn_acil import datasets
 
     if args.features:
-        bunch = datasets.load_feature_table(args.features, n_tasks=args.tasks or 10)
+        test_sessions = None if args.test_sessions is None else [s.strip() for s in args.test_sessions.split(",")]
+        params = {"n_tasks": args.tasks or 10, "train_session": args.train_session, "test_sessions": test_sessions}
+        if args.n_places is not None:
+            params["n_places"] = args.n_places
+        bunch = datasets.load_feature_table(args.features, **params)
+        if args.n_places is not None and bunch.quantizer is None:
+            logger.warning("--n-places %d is not used: %s has a place column.", args.n_places, args.features)
+        if not bunch.has_positions:
+            logger.info(
+                "%s has no x, y positions: places come from its place column, and the metrics that measure "
+                "distances between positions are skipped.",
+                args.features,
+            )
         return bunch, f"Features from `{args.features}`."
     if args.data == "digits":
         params = {"n_tasks": args.tasks or 5, "random_state": args.data_seed}
@@ -223,6 +259,14 @@ def _check_numbers(args):
         raise UsageError("--seeds, --tasks and --jobs must be positive, --threads at least 0.")
     if args.projection_dim is not None and args.projection_dim < 1:
         raise UsageError("--projection-dim must be positive.")
+    if args.n_places is not None and args.n_places < 2:
+        raise UsageError("--n-places must be at least 2.")
+    given = [flag for flag, value in (("--train-session", args.train_session), ("--test-sessions", args.test_sessions),
+                                      ("--n-places", args.n_places)) if value is not None]
+    if given and not args.features:
+        raise UsageError(f"{', '.join(given)} apply to --features PATH (your own table), not to built-in data.")
+    if args.test_sessions is not None and not all(s.strip() for s in args.test_sessions.split(",")):
+        raise UsageError(f"--test-sessions {args.test_sessions!r}: an empty session name.")
 
 
 def _check_output_directory(out):
@@ -331,8 +375,9 @@ def _run_selected(args, selection, status, heatmap, progress):
         bunch, data_note = _load_bunch(args)
         stream = stream_from_bunch(bunch, n_tasks=args.tasks)
     except (OSError, ValueError, KeyError) as exc:
+        # A table the loader refuses is bad input, like a bad flag; its message names the file.
         logger.error("Cannot load the data: %s", exc)
-        return 1
+        return 2 if args.features else 1
     projection_dim = _projection_dim(args, int(stream.X_train.shape[1]))
     seeds = list(range(args.seeds))
     stream_info = {
@@ -345,6 +390,7 @@ def _run_selected(args, selection, status, heatmap, progress):
         "test_rows": {s: int(stream.tests[s][1].size) for s in stream.sessions},
         "n_features": int(stream.X_train.shape[1]),
         "n_classes": int(stream.classes.size),
+        "has_positions": bool(bunch.get("has_positions", True)),
         "seeds": seeds,
     }
     logger.info(

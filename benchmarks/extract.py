@@ -7,11 +7,12 @@ Usage::
         [--hub-repo facebookresearch/dinov2] [--train-session S] [--no-progress]
 
 The manifest (default ``IMAGES_DIR/manifest.csv``) has one row per image: ``file``
-(path relative to ``IMAGES_DIR``), ``session``, ``timestamp``, ``x``, ``y``,
-``heading``, and optionally ``place`` and ``split`` ("train"/"test"). Without a
-``split`` column, ``--train-session`` names the session whose images are training
-rows; the others are test rows. Images in the folder that the manifest does not
-list are skipped (and counted in the log).
+(path relative to ``IMAGES_DIR``), ``session``, ``timestamp``, and ``place`` (integer
+or string labels) or the positions ``x``, ``y``, ``heading`` (with ``place`` they are
+optional), and optionally ``split`` ("train"/"test"). Without a ``split`` column,
+``--train-session`` names the session whose images are training rows; the others are
+test rows. Images in the folder that the manifest does not list are skipped (and
+counted in the log).
 
 The output (Parquet, CSV or NPZ, by suffix) has the columns session, split,
 timestamp, x, y, heading, [place], f0000 ... and loads with
@@ -22,7 +23,9 @@ timestamp, x, y, heading, [place], f0000 ... and loads with
 paper's 1024-d descriptors are ``dinov2_vitl14``), a TorchScript file, or
 ``module:callable`` returning a ``torch.nn.Module``; ``--weights`` loads a state
 dict into it. The hub needs internet access (or a local clone as ``--hub-repo``).
-The exit status is 0 on success, 1 on an error (logged), 2 on a usage error.
+The exit status is 0 on success, 2 on bad input (a bad flag, or a manifest or image
+folder that cannot be used: the message names the file and the problem), 1 on any
+other error (the backbone cannot be loaded or run; logged).
 """
 
 import argparse
@@ -35,8 +38,14 @@ from ._extract import DINOV2_HUB, extract_features, load_backbone
 logger = logging.getLogger("benchmarks.extract")
 
 MANIFEST_COLUMNS = ("file", "session", "timestamp", "x", "y", "heading")
+#: Columns of every manifest; the positions are optional when ``place`` is given.
+REQUIRED_MANIFEST_COLUMNS = ("file", "session", "timestamp")
 SPLITS = ("train", "test")  # the split values load_feature_table accepts
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp"}
+
+
+class ManifestError(ValueError):
+    """A manifest or image folder that cannot be used (bad input: exit status 2)."""
 
 
 def read_manifest(images_dir, manifest=None, train_session=None):
@@ -45,20 +54,27 @@ def read_manifest(images_dir, manifest=None, train_session=None):
 
     images_dir = Path(images_dir)
     manifest = Path(manifest) if manifest is not None else images_dir / "manifest.csv"
+    if not images_dir.is_dir():
+        raise ManifestError(f"{images_dir}: not a folder of images.")
     if not manifest.is_file():
-        raise ValueError(f"No manifest: {manifest} does not exist; see python -m benchmarks extract --help.")
-    frame = pd.read_csv(manifest, dtype={"file": str, "session": str, "split": str})
-    missing = [c for c in MANIFEST_COLUMNS if c not in frame.columns]
+        raise ManifestError(f"No manifest: {manifest} does not exist; see python -m benchmarks extract --help.")
+    try:
+        frame = pd.read_csv(manifest, dtype={"file": str, "session": str, "split": str})
+    except (UnicodeDecodeError, pd.errors.EmptyDataError, pd.errors.ParserError) as exc:
+        raise ManifestError(f"{manifest}: not a readable CSV file ({exc}).") from exc
+    required = REQUIRED_MANIFEST_COLUMNS if "place" in frame.columns else MANIFEST_COLUMNS
+    missing = [c for c in required if c not in frame.columns]
     if missing:
-        raise ValueError(
-            f"{manifest}: missing required columns {missing}; a manifest has {', '.join(MANIFEST_COLUMNS)}."
+        raise ManifestError(
+            f"{manifest}: missing required columns {missing}; a manifest has {', '.join(REQUIRED_MANIFEST_COLUMNS)} "
+            "and either place or the positions x, y, heading."
         )
     if frame.empty:
-        raise ValueError(f"{manifest}: the manifest lists no images.")
+        raise ManifestError(f"{manifest}: the manifest lists no images.")
     absent = [f for f in frame["file"] if not (images_dir / f).is_file()]
     if absent:
         shown = ", ".join(absent[:5]) + (f", ... ({len(absent)} in all)" if len(absent) > 5 else "")
-        raise ValueError(f"{manifest}: images not found under {images_dir}: {shown}.")
+        raise ManifestError(f"{manifest}: images not found under {images_dir}: {shown}.")
     listed = {(images_dir / f).resolve() for f in frame["file"]}
     unlisted = [
         p for p in images_dir.rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES and p.resolve() not in listed
@@ -69,12 +85,12 @@ def read_manifest(images_dir, manifest=None, train_session=None):
         frame["split"] = frame["split"].str.strip().str.lower()
         unknown = sorted(set(frame["split"]) - set(SPLITS))
         if unknown:
-            raise ValueError(f"{manifest}: unknown split values {unknown}; split is 'train' or 'test'.")
+            raise ManifestError(f"{manifest}: unknown split values {unknown}; split is 'train' or 'test'.")
     elif train_session is None:
-        raise ValueError(f"{manifest}: no split column; pass --train-session to name the training session.")
+        raise ManifestError(f"{manifest}: no split column; pass --train-session to name the training session.")
     else:
         if train_session not in set(frame["session"]):
-            raise ValueError(f"{manifest}: unknown session {train_session!r} for --train-session.")
+            raise ManifestError(f"{manifest}: unknown session {train_session!r} for --train-session.")
         frame["split"] = (frame["session"] == train_session).map({True: "train", False: "test"})
     return frame
 
@@ -117,6 +133,20 @@ def build_parser():
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks extract",
         description="Turn an image folder with a session/position manifest into a feature table.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=(
+            "manifest columns (a CSV, one row per image):\n"
+            "  file       image path relative to IMAGES_DIR (required)\n"
+            "  session    name of the drive the image belongs to (required)\n"
+            "  timestamp  time of the frame, numbers or datetimes (required)\n"
+            "  place      the frame's place label, integers or strings (optional)\n"
+            "  x, y       position (required without place: places are quantized from them)\n"
+            "  heading    orientation (required without place)\n"
+            "  split      train or test (optional; without it, --train-session names the training session)\n"
+            "\n"
+            "The output table loads with sklearn_acil.datasets.load_feature_table and runs with\n"
+            "python -m benchmarks --features OUT. Exit status: 0 done, 2 bad input, 1 another error."
+        ),
     )
     parser.add_argument("images_dir", metavar="IMAGES_DIR", help="folder of images (and, by default, manifest.csv)")
     parser.add_argument("out", metavar="OUT", help="output table: .parquet, .csv or .npz")
@@ -163,6 +193,9 @@ def main(argv=None):
             train_session=args.train_session,
             progress=not args.no_progress,
         )
+    except ManifestError as exc:
+        logger.error("%s", exc)
+        return 2
     except (ValueError, RuntimeError, OSError) as exc:
         logger.error("%s", exc)
         return 1

@@ -60,7 +60,8 @@ def task_headers(tasks, classes):
     width = max(2, len(str(len(position) - 1)))
     headers = []
     for t, task in enumerate(tasks):
-        first, last = position[np.asarray(task)[0].item()], position[np.asarray(task)[-1].item()]
+        labels = np.asarray(task).tolist()  # Python scalars, whatever the label type (strings have no .item())
+        first, last = position[labels[0]], position[labels[-1]]
         headers.append(f"T{t + 1:02d} ({first:0{width}d}-{last:0{width}d})")
     return headers
 

@@ -14,6 +14,7 @@ from ._analytic import (
     UACILClassifier,
     make_variant,
 )
+from ._doc_link import link_to_api_pages
 from ._neural_adapter import DisentangledDomainAdapter
 from ._pipeline import IncrementalPipeline, make_incremental_pipeline
 from ._session import SessionAligner
@@ -40,3 +41,5 @@ __all__ = [
     "make_incremental_pipeline",
     "make_variant",
 ]
+
+link_to_api_pages({name: globals()[name] for name in __all__})

@@ -2,6 +2,7 @@
 
 import json
 import logging
+import re
 import subprocess
 import sys
 import types
@@ -185,8 +186,68 @@ def test_malformed_feature_table_is_reported(tmp_path, caplog):
     path = tmp_path / "bad.csv"
     pd.DataFrame({"session": ["a"], "split": ["train"]}).to_csv(path, index=False)
     with caplog.at_level(logging.ERROR):
-        assert main(["--no-progress", "--features", str(path), "--methods", "acil", "--out", str(tmp_path)]) == 1
-    assert "Cannot load the data" in caplog.text
+        assert main(["--no-progress", "--features", str(path), "--methods", "acil", "--out", str(tmp_path)]) == 2
+    assert f"Cannot load the data: {path}: missing required columns ['timestamp', 'x', 'y', 'heading']" in caplog.text
+
+
+def test_own_table_with_string_places_sessions_and_no_positions(tmp_path, caplog):
+    from sklearn_acil.datasets import make_lifelong_vpr, save_feature_table
+
+    frame = make_lifelong_vpr(preset="small", n_features=16, random_state=1).frame
+    frame = frame.drop(columns=["x", "y", "heading"]).assign(place="place-" + frame["place"].astype(str))
+    path = tmp_path / "named.parquet"
+    save_feature_table(frame, path)
+    out = tmp_path / "out"
+    args = ["--no-progress", "--features", str(path), "--tasks", "2", "--methods", "acil", "--out", str(out)]
+    with caplog.at_level(logging.INFO):
+        assert main([*args, "--train-session", "20120331", "--test-sessions", "20130405, 20120115"]) == 0
+    assert "has no x, y positions" in caplog.text and "distances between positions are skipped" in caplog.text
+    payload = json.loads((out / "results.json").read_text())
+    assert payload["data"]["has_positions"] is False
+    assert [s for s in payload["data"]["sessions"]] == ["20130405", "20120115"]
+
+
+def test_own_table_quantized_into_n_places(tmp_path):
+    from sklearn_acil.datasets import make_lifelong_vpr, save_feature_table
+
+    frame = make_lifelong_vpr(preset="small", n_features=16, random_state=1).frame.drop(columns="place")
+    save_feature_table(frame, tmp_path / "unlabelled.csv")
+    out = tmp_path / "out"
+    args = ["--no-progress", "--features", str(tmp_path / "unlabelled.csv"), "--tasks", "3", "--methods", "acil"]
+    assert main([*args, "--n-places", "12", "--out", str(out)]) == 0
+    assert json.loads((out / "results.json").read_text())["data"]["n_classes"] == 12
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--train-session", "19990101"], "unknown session '19990101'"),
+        (["--test-sessions", "20120115,19990101"], r"unknown session\(s\) \['19990101'\]"),
+        (["--tasks", "500"], "n_tasks must be between 1 and the number of training classes"),
+    ],
+    ids=["train-session", "test-session", "too-many-tasks"],
+)
+def test_own_table_bad_choices_exit_2_naming_the_file(tmp_path, caplog, extra, message):
+    from sklearn_acil.datasets import make_lifelong_vpr, save_feature_table
+
+    path = tmp_path / "features.npz"
+    save_feature_table(make_lifelong_vpr(preset="small", n_features=16, random_state=1), path)
+    with caplog.at_level(logging.ERROR):
+        assert main(["--no-progress", "--features", str(path), "--methods", "acil", *extra, "--out", str(tmp_path)]) == 2
+    assert re.search(f"Cannot load the data: {re.escape(str(path))}: {message}", caplog.text)
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--train-session", "a"], "apply to --features PATH"),
+        (["--n-places", "1"], "--n-places must be at least 2"),
+    ],
+)
+def test_own_data_flags_are_checked_before_any_run(tmp_path, caplog, extra, message):
+    with caplog.at_level(logging.ERROR):
+        assert main([*QUICK, "--methods", "acil", *extra, "--out", str(tmp_path)]) == 2
+    assert message in caplog.text
 
 
 def test_list_names(capsys):

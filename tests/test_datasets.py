@@ -324,6 +324,23 @@ def test_feature_table_without_place_is_quantized(small, tmp_path):
     assert adjusted_rand_score(small.target, loaded.target) > 0.7
 
 
+@pytest.mark.parametrize("suffix", [".parquet", ".csv", ".npz"])
+def test_feature_table_with_string_places_and_no_positions(small, tmp_path, suffix):
+    frame = small.frame.drop(columns=["x", "y", "heading"])
+    frame["place"] = "p" + frame["place"].map("{:03d}".format)
+    path = tmp_path / f"features{suffix}"
+    save_feature_table(frame, path)
+    loaded = load_feature_table(path, n_tasks=small.n_tasks)
+    assert not loaded.has_positions and loaded.quantizer is None
+    assert loaded.target.dtype == object
+    np.testing.assert_array_equal(loaded.target, frame["place"].to_numpy())
+    # Label order is the same (zero-padded names), so the tasks hold the same places.
+    assert [[int(p[1:]) for p in t] for t in loaded.task_classes] == [t.tolist() for t in small.task_classes]
+    assert load_feature_table(tmp_path / f"features{suffix}", n_tasks=2).has_positions is False
+    save_feature_table(small, path)
+    assert load_feature_table(path, n_tasks=2).has_positions
+
+
 def test_feature_table_session_choice(small, tmp_path):
     path = tmp_path / "features.npz"
     save_feature_table(small, path)
@@ -351,7 +368,10 @@ def table(small):
 @pytest.mark.parametrize(
     "corrupt, message",
     [
-        (lambda f: f.drop(columns=["heading", "timestamp"]), r"missing required columns \['timestamp', 'heading'\]"),
+        (lambda f: f.drop(columns=["heading", "timestamp"]), r"missing required columns \['timestamp'\]"),
+        (lambda f: f.drop(columns=["place", "heading", "timestamp"]),
+         r"missing required columns \['timestamp', 'heading'\].*optional when place is given"),
+        (lambda f: f.drop(columns=["y"]), "column 'x' without 'y'"),
         (lambda f: f.drop(columns=[c for c in f.columns if c.startswith("f")]), "no feature columns"),
         (lambda f: f.drop(columns=["f0005", "f0010"]), "inconsistent feature columns.*missing"),
         (lambda f: f.rename(columns={"f0127": "f3"}), "inconsistent feature columns, several columns name one"),
@@ -363,11 +383,14 @@ def table(small):
         (lambda f: f.assign(split=np.where(f["session"] == "20120115", "train", f["split"])),
          "training rows come from several sessions"),
         (lambda f: f.assign(split=np.where(f.index == 0, "validation", f["split"])), "unknown split values"),
-        (lambda f: f.assign(place=np.where(f.index == 0, 0.5, f["place"])), "integer labels"),
+        (lambda f: f.assign(place=np.where(f.index == 0, 0.5, f["place"])), "integer or string labels.*fractional"),
+        (lambda f: f.assign(place=np.where(f.index == 0, None, f["place"])), "1 rows have no place label"),
         (lambda f: f.iloc[:0], "no rows"),
     ],
     ids=[
         "missing-columns",
+        "no-place-no-positions",
+        "x-without-y",
         "no-features",
         "feature-gap",
         "feature-clash",
@@ -378,6 +401,7 @@ def table(small):
         "two-train-sessions",
         "bad-split",
         "fractional-place",
+        "missing-place",
         "empty",
     ],
 )

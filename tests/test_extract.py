@@ -238,7 +238,7 @@ def test_manifest_without_split_uses_the_train_session(tmp_path, backbones, capl
     Image.fromarray(np.zeros((8, 8, 3), dtype=np.uint8)).save(tmp_path / "images" / "stray.png")
     out = tmp_path / "features.csv"
     args = [str(tmp_path / "images"), str(out), "--model", "tiny_backbones:MeanColour", "--no-progress"]
-    assert extract_cli.main(args) == 1
+    assert extract_cli.main(args) == 2  # bad input, like a bad flag
     assert "no split column; pass --train-session" in caplog.text
     assert extract_cli.main(args + ["--train-session", "20120331"]) == 0
     assert "1 images under" in caplog.text
@@ -250,18 +250,49 @@ def test_manifest_without_split_uses_the_train_session(tmp_path, backbones, capl
 @pytest.mark.parametrize(
     "damage, message",
     [
-        (lambda m, d: m.drop(columns="heading").to_csv(d / "manifest.csv", index=False), "missing required columns"),
+        (lambda m, d: m.drop(columns="timestamp").to_csv(d / "manifest.csv", index=False), "missing required columns"),
+        (lambda m, d: m.drop(columns=["place", "heading"]).to_csv(d / "manifest.csv", index=False),
+         r"missing required columns \['heading'\].*either place or the positions"),
         (lambda m, d: (d / m["file"][2]).unlink(), "images not found under"),
         (lambda m, d: (d / "manifest.csv").unlink(), "No manifest"),
         (lambda m, d: m.assign(split="val").to_csv(d / "manifest.csv", index=False), "unknown split values"),
     ],
-    ids=["missing-column", "missing-image", "no-manifest", "bad-split"],
+    ids=["missing-column", "no-place-no-heading", "missing-image", "no-manifest", "bad-split"],
 )
 def test_bad_manifests(tmp_path, backbones, damage, message):
     folder = tmp_path / "images"
     damage(_images(folder), folder)
     with pytest.raises(ValueError, match=message):
         extract_cli.extract(folder, tmp_path / "out.parquet", model="tiny_backbones:MeanColour", progress=False)
+
+
+def test_bad_manifest_exits_2_naming_the_file(tmp_path, backbones, caplog):
+    folder = tmp_path / "images"
+    _images(folder).drop(columns="session").to_csv(folder / "manifest.csv", index=False)
+    args = [str(folder), str(tmp_path / "out.parquet"), "--model", "tiny_backbones:MeanColour", "--no-progress"]
+    assert extract_cli.main(args) == 2
+    assert f"{folder / 'manifest.csv'}: missing required columns ['session']" in caplog.text
+    assert extract_cli.main([str(tmp_path / "nowhere"), *args[1:]]) == 2
+    assert "not a folder of images" in caplog.text
+
+
+def test_place_labels_make_positions_optional(tmp_path, backbones):
+    folder = tmp_path / "images"
+    manifest = _images(folder).drop(columns=["x", "y", "heading"])
+    manifest["place"] = "corner-" + manifest["place"].astype(str)
+    manifest.to_csv(folder / "manifest.csv", index=False)
+    out = tmp_path / "features.csv"
+    assert extract_cli.main([str(folder), str(out), "--model", "tiny_backbones:MeanColour", "--no-progress"]) == 0
+    loaded = load_feature_table(out, n_tasks=2)
+    assert not loaded.has_positions and sorted(set(loaded.target)) == [f"corner-{i}" for i in range(5)]
+
+
+def test_help_lists_the_manifest_columns(capsys):
+    with pytest.raises(SystemExit):
+        extract_cli.main(["--help"])
+    text = capsys.readouterr().out
+    for column in ("file", "session", "timestamp", "place", "x, y", "heading", "split"):
+        assert f"\n  {column} " in text
 
 
 def test_command_line_logs_progress_without_a_terminal(tmp_path, backbones):

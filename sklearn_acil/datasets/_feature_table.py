@@ -1,8 +1,9 @@
 """Feature tables: the on-disk form of a lifelong-VPR stream, and the Bunch built from it.
 
 A feature table has one row per frame and the columns ``session``, ``split``
-("train" or "test"), ``timestamp``, ``x``, ``y``, ``heading``, optionally ``place``,
-and the descriptor ``f0000 .. f{D-1}``. It is stored as Parquet, CSV or NPZ.
+("train" or "test"), ``timestamp``, the descriptor ``f0000 .. f{D-1}``, and either
+``place`` (the label of each frame) or the positions ``x``, ``y`` (and ``heading``)
+from which places are quantized. It is stored as Parquet, CSV or NPZ.
 """
 
 import csv
@@ -19,6 +20,9 @@ from .._spatial import SpatialQuantizer
 __all__ = ["load_feature_table", "save_feature_table"]
 
 META_COLUMNS = ("session", "split", "timestamp", "x", "y", "heading")
+#: Columns every table has; the positions are needed only when ``place`` is absent.
+REQUIRED_COLUMNS = ("session", "split", "timestamp")
+POSITION_COLUMNS = ("x", "y", "heading")
 SPLITS = ("train", "test")
 _FEATURE = re.compile(r"^f(\d+)$")
 _SUFFIXES = {".parquet": "parquet", ".pq": "parquet", ".csv": "csv", ".npz": "npz"}
@@ -115,12 +119,20 @@ def _check_float32_range(values, columns, source):
 
 
 def _check_meta(frame, source):
-    missing = [c for c in META_COLUMNS if c not in frame.columns]
+    has_place = "place" in frame.columns
+    # With place labels the positions only feed the metrics that measure distances;
+    # without them, x and y are what the places are made from.
+    required = REQUIRED_COLUMNS if has_place else META_COLUMNS
+    missing = [c for c in required if c not in frame.columns]
     if missing:
         raise ValueError(
             f"{source}: missing required columns {missing}; a feature table has the columns "
-            f"{', '.join(META_COLUMNS)}, optionally place, and f0000, f0001, ..."
+            f"{', '.join(REQUIRED_COLUMNS)}, f0000, f0001, ..., and either place or the positions "
+            f"{', '.join(POSITION_COLUMNS)} (the positions are optional when place is given)."
         )
+    if has_place and (("x" in frame.columns) != ("y" in frame.columns)):
+        given, absent = ("x", "y") if "x" in frame.columns else ("y", "x")
+        raise ValueError(f"{source}: column {given!r} without {absent!r}; positions need both x and y.")
     if len(frame) == 0:
         raise ValueError(f"{source}: the table has no rows.")
     if frame["session"].isna().any():
@@ -134,21 +146,34 @@ def _check_meta(frame, source):
         raise ValueError(f"{source}: timestamp must be numbers or datetimes; got dtype {timestamp.dtype}.")
     if timestamp.isna().any():
         raise ValueError(f"{source}: {int(timestamp.isna().sum())} rows have no timestamp.")
-    for c in ("x", "y", "heading"):
+    for c in (c for c in POSITION_COLUMNS if c in frame.columns):
         if not pd.api.types.is_numeric_dtype(frame[c]) or frame[c].dtype == bool:
             raise ValueError(f"{source}: column {c!r} must be numeric; got dtype {frame[c].dtype}.")
     return split
 
 
 def _check_place(place, source):
-    if not pd.api.types.is_numeric_dtype(place) or place.dtype == bool:
-        raise ValueError(f"{source}: column 'place' must hold integer labels; got dtype {place.dtype}.")
-    values = place.to_numpy(dtype=np.float64)
-    if not np.isfinite(values).all():
-        raise ValueError(f"{source}: {int((~np.isfinite(values)).sum())} rows have no place label.")
-    if not np.array_equal(values, np.round(values)):
-        raise ValueError(f"{source}: column 'place' must hold integer labels; it has fractional values.")
-    return values.astype(np.int64)
+    """The labels as int64 when they are whole numbers, else as strings (what the estimators accept)."""
+    if place.isna().any():
+        raise ValueError(f"{source}: {int(place.isna().sum())} rows have no place label.")
+    if place.dtype == bool:
+        raise ValueError(f"{source}: column 'place' holds booleans; place labels are integers or strings.")
+    if pd.api.types.is_numeric_dtype(place):
+        values = place.to_numpy(dtype=np.float64)
+        if not np.isfinite(values).all():
+            raise ValueError(f"{source}: {int((~np.isfinite(values)).sum())} rows have an infinite place label.")
+        if not np.array_equal(values, np.round(values)):
+            raise ValueError(
+                f"{source}: column 'place' must hold integer or string labels; it has fractional values "
+                "(scikit-learn reads those as a continuous target, not as classes)."
+            )
+        return values.astype(np.int64)
+    kinds = sorted({type(v).__name__ for v in place})
+    if kinds != ["str"]:
+        raise ValueError(
+            f"{source}: column 'place' mixes label types ({', '.join(kinds)}); use integers or strings throughout."
+        )
+    return place.to_numpy(dtype=object)
 
 
 def _resolve_sessions(frame, train_session, test_sessions, source):
@@ -192,7 +217,8 @@ def bunch_from_frame(frame, *, train_session, test_sessions, n_tasks, descr, sou
     """The Bunch of a checked frame (``place`` present, features float32); ``source`` prefixes errors."""
     columns = sorted((c for c in frame.columns if _FEATURE.match(str(c))), key=lambda c: int(c[1:]))
     data = frame[columns].to_numpy(dtype=np.float32)
-    target = frame["place"].to_numpy(dtype=np.int64)
+    place = frame["place"]
+    target = place.to_numpy(dtype=np.int64 if pd.api.types.is_numeric_dtype(place) else object)
     train = ((frame["session"] == train_session) & (frame["split"] == "train")).to_numpy()
     classes = np.unique(target[train])
     if not 1 <= n_tasks <= classes.size:
@@ -210,6 +236,7 @@ def bunch_from_frame(frame, *, train_session, test_sessions, n_tasks, descr, sou
         test_sessions=list(test_sessions),
         n_tasks=n_tasks,
         task_classes=[np.asarray(t) for t in np.array_split(classes, n_tasks)],
+        has_positions=all(c in frame.columns for c in ("x", "y")),
         DESCR=descr,
         **extra,
     )
@@ -349,9 +376,10 @@ def read_table(path):
 def check_frame(frame, source, *, train_session=None, test_sessions=None, quantizer=None):
     """Validate a feature-table frame and return it in canonical form with its sessions.
 
-    Canonical form: string sessions, lower-case splits, int64 places (quantized with
-    ``quantizer`` fitted on the training session's positions when the table has
-    none), float32 features, rows ordered by session and timestamp.
+    Canonical form: string sessions, lower-case splits, places as int64 (whole
+    numbers) or strings (quantized with ``quantizer`` fitted on the training
+    session's positions when the table has none), float32 features, rows ordered by
+    session and timestamp.
     """
     split = _check_meta(frame, source)
     columns = _feature_columns(frame, source)
@@ -382,10 +410,14 @@ def load_feature_table(
     """Load a user's feature table (Parquet, CSV or NPZ) as a lifelong-VPR Bunch.
 
     The table has one row per frame and the columns ``session``, ``split``
-    ("train" or "test"), ``timestamp``, ``x``, ``y``, ``heading``, the descriptor
-    ``f0000 .. f{D-1}`` and optionally ``place``. Without ``place``, places are made
-    by :class:`~sklearn_acil.SpatialQuantizer` fitted on the training session's
-    positions (numbered by first visit in timestamp order) and applied to every row.
+    ("train" or "test"), ``timestamp``, the descriptor ``f0000 .. f{D-1}``, and
+    ``place`` or the positions ``x``, ``y``, ``heading``. ``place`` holds any
+    class labels the estimators accept: integers or strings. Without ``place``,
+    places are made by :class:`~sklearn_acil.SpatialQuantizer` fitted on the
+    training session's positions (numbered by first visit in timestamp order) and
+    applied to every row. With ``place``, the positions are optional; without
+    them the Bunch says so (``has_positions=False``) and the metrics that measure
+    distances between positions cannot be computed.
     The stream it gives is the training session's ``split == "train"`` rows, cut into
     ``n_tasks`` tasks in label order, and each test session's ``split == "test"``
     rows.
@@ -418,7 +450,8 @@ def load_feature_table(
         float32), ``data`` (n_rows, D) float32, ``target`` (place of each row),
         ``feature_names``, ``target_names`` (training classes), ``train_session``,
         ``test_sessions``, ``n_tasks``, ``task_classes``, ``quantizer`` (the fitted
-        quantizer, or None when the table had places) and ``DESCR``.
+        quantizer, or None when the table had places), ``has_positions`` (whether
+        the table has ``x`` and ``y``) and ``DESCR``.
 
     Raises
     ------
@@ -429,9 +462,11 @@ def load_feature_table(
         is empty, not a file of its format (random bytes, a ``.npy`` array named
         ``.npz``, a binary file named ``.csv``) or damaged; repeated column names
         (an error rather than a silent drop of the copy); a malformed table:
-        missing columns, feature columns that skip an index, mixed feature
-        dimensions, non-numeric values, NaN or infinite values, finite values too
-        large for float32 (told apart from infinite ones), unknown split values, no
+        missing columns (the positions when there is no ``place``), feature
+        columns that skip an index, mixed feature dimensions, non-numeric values,
+        NaN or infinite values, finite values too large for float32 (told apart
+        from infinite ones), missing, fractional or mixed-type place labels,
+        unknown split values, no
         training session, several training sessions without ``train_session``, an
         unknown session, more tasks than training classes.
 
@@ -450,6 +485,15 @@ def load_feature_table(
     >>> loaded = load_feature_table(path, n_tasks=stream.n_tasks)
     >>> loaded.train_session, loaded.data.shape == stream.data.shape
     ('20120331', True)
+
+    Places named by strings, and no positions:
+
+    >>> frame = stream.frame.drop(columns=["x", "y", "heading"])
+    >>> frame["place"] = "place-" + frame["place"].astype(str)
+    >>> save_feature_table(frame, path)
+    >>> named = load_feature_table(path, n_tasks=stream.n_tasks)
+    >>> named.target[:2].tolist(), named.has_positions
+    (['place-0', 'place-0'], False)
     """
     source = str(path)
     quantizer = SpatialQuantizer(method=method, n_places=n_places, random_state=random_state)

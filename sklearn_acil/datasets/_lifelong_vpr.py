@@ -192,6 +192,7 @@ def make_lifelong_vpr(
         target : ndarray of shape (n_rows,), int64
             The place of each row.
         feature_names : list of str
+            ``f0000 ..``, the descriptor's columns.
         target_names : ndarray
             The place labels, ``0 .. n_places - 1``.
         train_session : str
@@ -199,12 +200,17 @@ def make_lifelong_vpr(
         test_sessions : list of str
             The nine test sessions, in date order.
         n_tasks : int
+            Number of tasks.
         task_classes : list of ndarray
             The classes of each task, in label order.
         quantizer : SpatialQuantizer
             The fitted quantizer of the places.
         frame_rate : float
+            Frames per second of the generated drives.
+        has_positions : bool
+            True: the frame has positions ``x``, ``y``.
         DESCR : str
+            A description of the data set.
 
     See Also
     --------

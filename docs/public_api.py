@@ -1,0 +1,54 @@
+"""The public API in one place: the modules whose ``__all__`` is the public API.
+
+The API reference (``api/index.rst``, written by ``conf.py`` at each build) lists
+every name of every module here, and ``tests/test_docs.py`` checks that every
+public module of the packages is listed, so a new name or module cannot be left
+out of the reference.
+"""
+
+#: (module, section title, one-line description), in the reference's order.
+PUBLIC_MODULES = (
+    ("sklearn_acil", "Classifiers, alignment and pipelines", "The analytic estimators and their helpers."),
+    ("sklearn_acil.datasets", "Data sets", "The generated lifelong-VPR stream, feature tables, digits."),
+    ("sklearn_acil.distributed", "Dask", "The analytic statistics computed on a Dask cluster."),
+    ("sklearn_acil.persistence", "Persistence", "Loading skops files of the estimators."),
+    ("baselines", "Neural baselines", "Continual-learning baselines as skorch classifiers (needs torch)."),
+)
+
+
+def public_names(module_name):
+    """The sorted ``__all__`` of a module."""
+    import importlib
+
+    return sorted(importlib.import_module(module_name).__all__)
+
+
+def api_reference():
+    """The reStructuredText of the API reference."""
+    lines = [
+        ".. This file is written by conf.py from public_api.py at each build; edit those.",
+        "",
+        "API reference",
+        "=============",
+        "",
+        "Every public name, by module. The estimators follow scikit-learn's API: ``fit``,",
+        "``partial_fit``, ``predict``, ``get_params`` / ``set_params``, ``clone``.",
+        "",
+    ]
+    for module, title, text in PUBLIC_MODULES:
+        lines += [
+            title,
+            "-" * len(title),
+            "",
+            f".. currentmodule:: {module}",
+            "",
+            f"``{module}``: {text}",
+            "",
+            ".. autosummary::",
+            "   :toctree: generated/",
+            "   :template: autosummary/public.rst",
+            "",
+        ]
+        lines += [f"   {name}" for name in public_names(module)]
+        lines.append("")
+    return "\n".join(lines)

@@ -282,11 +282,10 @@ def test_many_classes_in_few_rows_are_a_classification_call(in_process):
     _assert_same_model(streamed, in_memory, X)
 
 
-def test_readme_cluster_example_runs(capsys):
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    section = readme.split("## More data than one machine", 1)[1]
-    example = re.findall(r"```python\n(.*?)```", section, flags=re.S)[0]
-    exec(compile(example, "README.md", "exec"), {"__name__": "__main__"})
+def test_user_guide_cluster_example_runs(capsys):
+    page = Path(__file__).resolve().parents[1] / "docs" / "user_guide" / "dask.md"
+    example = re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)[0]
+    exec(compile(example, str(page), "exec"), {"__name__": "__main__"})
     assert 0.8 < float(capsys.readouterr().out.split()[-1]) <= 1.0
 
 

@@ -1,6 +1,6 @@
 """Kill rate of the last ``mutmut run``, per module, with equivalent mutants set apart.
 
-Run from the project root after ``mutmut run`` (see README, "Mutation testing")::
+Run from the project root after ``mutmut run`` (see CONTRIBUTING.md, "Mutation testing")::
 
     python tools/mutation_score.py            # table + every survivor
     python tools/mutation_score.py --quiet    # table only

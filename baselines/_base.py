@@ -286,7 +286,7 @@ class BaseContinualClassifier(NeuralNetClassifier):
         Known labels, sorted; the module's output width.
     n_features_in_ : int
         Number of features seen at the first call.
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Column names, when the first call's X had string column names.
     seen_mask_ : ndarray of bool, shape (n_classes,)
         Classes learned by some call so far.

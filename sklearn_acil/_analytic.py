@@ -194,7 +194,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         A class is learned while its count is positive.
     n_features_in_ : int
         Number of features seen in the first call.
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Names of features seen in the first call, when they are all strings.
 
     See Also

@@ -320,7 +320,7 @@ class DisentangledDomainAdapter(_SessionAlignerMixin):
         Number of calls learned (tasks seen).
     n_features_in_ : int
         Number of features seen during the first call.
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Names of features seen during the first call, when they are all strings.
 
     See Also

@@ -202,7 +202,7 @@ class IncrementalPipeline(Pipeline):
         The classes of the final estimator, when it is a classifier.
     n_features_in_ : int
         Number of features seen by the first step.
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Names of features seen by the first step, when they are all strings.
 
     See Also

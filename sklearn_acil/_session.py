@@ -157,7 +157,7 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
         Number of training rows seen.
     n_features_in_ : int
         Number of features seen during the first call.
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Names of features seen during the first call, when they are all strings.
 
     See Also

@@ -104,21 +104,21 @@ class SpatialQuantizer(TransformerMixin, BaseEstimator):
 
     Attributes
     ----------
-    cluster_centers_ : ndarray of shape (n_places_, n_features_in_)
+    cluster_centers_ : ndarray of shape (`n_places_`, `n_features_in_`)
         Centre of each place, in label order: the K-Means centroid, or the centre
         of the grid cell.
     n_places_ : int
         Number of places made.
     cell_size_ : float
         Side of the grid cells (``method="grid"`` only).
-    origin_ : ndarray of shape (n_features_in_,)
+    origin_ : ndarray of shape (`n_features_in_`,)
         Corner of the grid (``method="grid"`` only).
-    cells_ : ndarray of shape (n_places_, n_features_in_)
+    cells_ : ndarray of shape (`n_places_`, `n_features_in_`)
         Integer coordinates of the occupied grid cells, in label order
         (``method="grid"`` only).
     n_features_in_ : int
         Number of coordinates per position (normally 2: x and y).
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Names of the coordinates, when ``X`` has string column names.
 
     See Also

@@ -80,7 +80,7 @@ class TaskSpecialistTeacher(ClassifierMixin, BaseEstimator):
         array API dispatch is on (see :class:`AnalyticClassifier`).
     n_features_in_ : int
         Number of features seen in ``fit``.
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Names of features seen in ``fit``, when they are all strings.
 
     See Also

@@ -98,3 +98,18 @@ def test_a_subclass_elsewhere_gets_no_link():
         pass
 
     assert Mine()._get_doc_link() == ""
+
+
+def test_package_files_agree_with_pyproject():
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert project["license"] == "BSD-3-Clause" and project["license-files"] == ["LICENSE"]
+    assert (ROOT / "LICENSE").read_text().startswith("BSD 3-Clause License")
+    assert set(project["optional-dependencies"]["docs"]) >= {"sphinx>=7.2", "numpydoc>=1.6", "myst-parser>=2.0"}
+    citation = (ROOT / "CITATION.cff").read_text()
+    assert f"version: {project['version']}" in citation
+    assert "Forgetting-Immune and Domain-Robust Lifelong VPR" in citation
+    assert all(f"family-names: {name}" in citation for name in ("Tsukahara", "Tanaka", "Hisada"))
+    yaml = pytest.importorskip("yaml")
+    assert yaml.safe_load(citation)["preferred-citation"]["authors"][0]["family-names"] == "Tsukahara"

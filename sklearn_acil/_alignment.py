@@ -29,6 +29,7 @@ from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ._utils import rollback_on_error
+from ._validation import checked_params
 
 __all__ = ["MomentAligner", "AnalyticDomainAdapter"]
 
@@ -73,15 +74,36 @@ def _population_variance(X, mean, xp):
     return xp.mean((X - mean) ** 2, axis=0)
 
 
+def check_finite_moments(xp, *moments):
+    """Raise ValueError unless every entry of the ``moments`` arrays is finite.
+
+    Validated rows are finite, so non-finite moments mean that float64
+    overflowed: a squared deviation from entries of about 1e154 or more exceeds
+    its largest number (1.8e308). The variance itself is then not a float64
+    number, so no rescaling inside could store it; the error asks for rescaled
+    features rather than let inf turn the outputs into inf, NaN or the reference
+    mean.
+    """
+    for moment in moments:
+        if not bool(xp.all(xp.isfinite(moment))):
+            raise ValueError(
+                "The mean or variance of these rows overflows float64 (entries of "
+                "about 1e154 or more square past its largest number, 1.8e308). "
+                "Rescale the features (divide them by a constant) before aligning them."
+            )
+
+
 def _source_moments(X, eps, xp=None):
     """Mean and stabilised population variance of the call's rows (Eq. 1).
 
     ``mu_src = mean(X)``, ``sigma2_src = mean((X - mu_src)**2) + eps`` (ddof=0);
-    ``eps`` is added here, once, as Eq. 1 writes it.
+    ``eps`` is added here, once, as Eq. 1 writes it. Raises ValueError if they
+    overflow float64 (:func:`check_finite_moments`).
     """
     xp = _namespace(X, xp=xp)
     mean = xp.mean(X, axis=0)
     var = _population_variance(X, mean, xp) + eps
+    check_finite_moments(xp, mean, var)
     return mean, var
 
 
@@ -195,6 +217,11 @@ class _SessionAlignerMixin(OneToOneFeatureMixin, TransformerMixin, BaseEstimator
         "inference": [StrOptions({"identity", "batch"})],
     }
 
+    # The parameters transform reads once fitted, validated there (scikit-learn
+    # validates them in fit and a first partial_fit only); a later partial_fit
+    # validates them all.
+    _TRANSFORM_PARAMS = ("inference",)
+
     # Read by IncrementalPipeline: a later call's training output is aligned to
     # the task-1 reference the transformer keeps, so the steps after it may keep
     # learning from it at every call.
@@ -222,6 +249,7 @@ class _SessionAlignerMixin(OneToOneFeatureMixin, TransformerMixin, BaseEstimator
                 self._reset()
             first_call = not hasattr(self, "n_calls_")
             if not first_call:
+                checked_params(self, tuple(self._parameter_constraints), "partial_fit")
                 check_same_namespace(X, self, attribute="reference_mean_", method="partial_fit")
             xp, device_ = _namespace_and_device(X)
             X, y = self._validate_call(X, y, first_call, xp)
@@ -339,6 +367,7 @@ class _SessionAlignerMixin(OneToOneFeatureMixin, TransformerMixin, BaseEstimator
             The rows, in the input's float dtype, namespace and device.
         """
         check_is_fitted(self)
+        checked_params(self, self._TRANSFORM_PARAMS, "transform")
         check_same_namespace(X, self, attribute="reference_mean_", method="transform")
         xp, device_ = _namespace_and_device(X)
         X = validate_data(self, X, reset=False, dtype=[xp.float64, xp.float32])
@@ -430,6 +459,7 @@ class MomentAligner(_SessionAlignerMixin):
         **_SessionAlignerMixin._parameter_constraints,
         "eps": [Interval(Real, 0, None, closed="neither")],
     }
+    _TRANSFORM_PARAMS = ("inference", "eps")
 
     def __init__(self, eps=1e-5, inference="identity"):
         self.eps = eps
@@ -439,6 +469,7 @@ class MomentAligner(_SessionAlignerMixin):
         xp = _namespace(X)
         mean = xp.mean(X, axis=0)
         fitted = {"reference_mean_": mean, "reference_var_": _population_variance(X, mean, xp)}
+        check_finite_moments(xp, *fitted.values())
         return X, fitted
 
     def _learn_later_call(self, X, y):

@@ -1,6 +1,7 @@
 """The analytic continual classifier (ACIL and the SLAM variants), its presets and make_variant."""
 
 import inspect
+from dataclasses import replace
 from numbers import Integral, Real
 
 import numpy as np
@@ -29,6 +30,7 @@ from ._array_api import (
 from ._call_statistics import (
     CallModel,
     absorb,
+    capped_records,
     check_labels_learned,
     component_responsibilities,
     in_memory_call,
@@ -39,7 +41,12 @@ from ._call_statistics import (
 from ._mixture import fit_partition, given_partition
 from ._state import AnalyticState
 from ._utils import check_call_targets, grow_label_set, rollback_on_error
-from ._validation import fast_validate_data
+from ._validation import checked_params, fast_validate_data
+
+# The smallest reg: float64's machine epsilon. The rows are L2-normalized, so a
+# single row's Gram term has diagonal entries up to 1, and a smaller reg * I is
+# lost to rounding next to it (1 + reg == 1): R would be the Gram matrix alone.
+MIN_REG = float(np.finfo(np.float64).eps)
 
 
 class AnalyticClassifier(ClassifierMixin, BaseEstimator):
@@ -65,7 +72,12 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         the precedent): ``set_params(reg=r)`` on a fitted estimator gives the
         estimator that streamed the same rows with ``reg=r``, in every solver form,
         and the stream goes on from there. :meth:`select_reg` chooses it on
-        held-out rows.
+        held-out rows. At least float64's machine epsilon (about 2.2e-16): a
+        smaller ``reg * I`` is lost to rounding next to the Gram term of one
+        L2-normalized row. Like every parameter, it is validated where it acts
+        (the next ``partial_fit``, prediction, ``unlearn``, ``merge``), so a value
+        set after fitting that is out of range raises ``InvalidParameterError``
+        there and the estimator is unchanged.
     targets : {"onehot", "teacher"}, default="onehot"
         Regression targets. ``"onehot"`` is plain ACIL. ``"teacher"`` fits a
         :class:`TaskSpecialistTeacher` (Eq. 7-9, ``reg=0.1``, cosine logits scaled
@@ -174,6 +186,15 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         (``python -m benchmarks speed``, one thread). Works on array API inputs
         too (the products in float32 on the arrays' device). ``solver="auto"`` chooses
         the form by float64 flop counts either way.
+    max_call_records : int or None, default=None
+        How many calls' records to keep for :meth:`unlearn` (each call's ``eta``
+        and fingerprint, 48 bytes a call): None keeps every call's, an integer
+        ``n`` those of the last ``n`` calls (0 keeps none), so that a long stream
+        of small calls holds O(d^2 + dC) memory per component and no more. Whole
+        calls whose record was dropped cannot be unlearned any more where whole
+        calls are the unit (teacher or unscented targets, ``gmm_scaling``):
+        their rows raise ValueError as rows of no recorded call. One-hot targets without ``gmm_scaling`` unlearn any
+        learned rows without the records.
 
     Attributes
     ----------
@@ -206,7 +227,9 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     -----
     The combined factor of Eq. 14, ``eta = eta_gmm * eta_hinf``, multiplies each
     call's Gram term. Memory is O(d^2 + dC) per component, whatever the number of
-    rows streamed.
+    rows streamed, plus the call records of :meth:`unlearn`: 48 bytes per call
+    (about 4.7 MB of pickle after 10^5 one-row calls), O(calls) unless
+    ``max_call_records`` caps them.
 
     Every call builds a new immutable state (label set, learned classes, R or K
     and Q per component, fitted projection and partition) and swaps it in with one
@@ -277,7 +300,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     _rebinds_state = True
 
     _parameter_constraints = {
-        "reg": [Interval(Real, 0, None, closed="neither")],
+        "reg": [Interval(Real, MIN_REG, None, closed="left")],
         "targets": [StrOptions({"onehot", "teacher"})],
         "unscented": ["boolean"],
         "unscented_alpha": [Interval(Real, 0, None, closed="left")],
@@ -293,7 +316,17 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         "solver": [StrOptions({"auto", "cholesky", "woodbury"})],
         "random_state": ["random_state"],
         "compute_dtype": [StrOptions({"float64", "float32"})],
+        "max_call_records": [Interval(Integral, 0, None, closed="left"), None],
     }
+
+    # The parameters each method reads once fitted, validated there (scikit-learn
+    # validates them in fit and a first partial_fit only): a later call reads
+    # every parameter but the first call's projection, partition and seed.
+    _CALL_PARAMS = (
+        "reg", "targets", "unscented", "unscented_alpha", "temperature", "hinf_gamma",
+        "gmm_scaling", "T_base", "delta", "kappa", "solver", "compute_dtype", "max_call_records",
+    )
+    _PREDICT_PARAMS = ("reg", "kappa", "T_base", "delta")
 
     def __init__(
         self,
@@ -313,6 +346,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         solver="auto",
         random_state=None,
         compute_dtype="float64",
+        max_call_records=None,
     ):
         self.reg = reg
         self.targets = targets
@@ -330,6 +364,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         self.solver = solver
         self.random_state = random_state
         self.compute_dtype = compute_dtype
+        self.max_call_records = max_call_records
 
     @_fit_context(prefer_skip_nested_validation=False)
     def fit(self, X, y, sample_weight=None):
@@ -382,6 +417,8 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         # call leaves it untouched (validate_data may set n_features_in_ on a
         # first call: rollback_on_error restores that).
         with rollback_on_error(self):
+            if not reset:
+                checked_params(self, self._CALL_PARAMS, "partial_fit")
             X, y, sample_weight = self._validated_call(X, y, sample_weight, reset)
             # reg acts at solve time: a stream goes on from the state it gives.
             previous = None if reset else self._snapshot.with_reg(self.reg)
@@ -476,17 +513,31 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
 
     def _logits(self, X, method):
         """The snapshot read for this prediction, and the rows' logits from it."""
-        check_is_fitted(self)
-        snapshot = self._snapshot
-        student, gamma = self._student_and_responsibilities(snapshot, X, method)
-        return snapshot, snapshot.logits(student, gamma, self.kappa, self.reg)
+        snapshot, params = self._snapshot_and_params(self._PREDICT_PARAMS, method)
+        student, gamma = self._student_and_responsibilities(snapshot, X, method, params)
+        return snapshot, snapshot.logits(student, gamma, params["kappa"], params["reg"])
 
-    def _student_and_responsibilities(self, snapshot, X, method):
+    def _snapshot_and_params(self, names, method):
+        """The snapshot and the (validated) parameters ``names``, from one read of the attributes.
+
+        A copy of the attribute dict is one atomic read: a ``partial_fit`` and a
+        ``set_params`` running in another thread are each seen wholly or not at
+        all, so a prediction never combines a state with a ``reg`` it never had.
+        """
+        check_is_fitted(self)
+        attributes = vars(self).copy()
+        return attributes["_snapshot"], checked_params(self, names, method, attributes)
+
+    def _student_and_responsibilities(self, snapshot, X, method, params=None):
+        """Student rows and responsibilities; ``T_base`` and ``delta`` from ``params`` (default: self)."""
+        params = vars(self) if params is None else params
         xp = input_namespace(X)
         X = fast_validate_data(self, X, reset=False, dtype=[xp.float64, xp.float32])
         _check_state_namespace(self, snapshot, X, method)
         student = student_rows(snapshot.projection, _as_state_dtype(X, xp))
-        return student, component_responsibilities(student, snapshot.centers, self.T_base, self.delta)
+        return student, component_responsibilities(
+            student, snapshot.centers, params["T_base"], params["delta"]
+        )
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
@@ -605,6 +656,11 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
           is the state with exactly that call's contribution removed, not a
           re-run of the stream without it.
 
+        Whole calls are recognized by their records, which ``max_call_records``
+        may cap: a call whose record was dropped can no longer be unlearned in
+        the last two cases (its rows raise ValueError); the first case needs no
+        record.
+
         Also kept: the projection fitted at the first call, the label set
         (``classes_``), ``n_calls_``. A class whose learned weight
         (``class_count_``) reaches zero is no longer learned: it gets logit 0,
@@ -650,6 +706,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         check_is_fitted(self)
         _check_numpy_state(self, "unlearn")
         with rollback_on_error(self):
+            checked_params(self, self._CALL_PARAMS, "unlearn")
             X, y, sample_weight = self._validated_call(X, y, sample_weight, reset=False)
             previous = self._snapshot.with_reg(self.reg)
             check_labels_learned(previous, np.unique(y))
@@ -693,10 +750,9 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         >>> clf.novelty_score(far).round(6), bool(clf.novelty_score(X[:1])[0] < 1)
         (array([10.]), True)
         """
-        check_is_fitted(self)
-        snapshot = self._snapshot
-        student, gamma = self._student_and_responsibilities(snapshot, X, "novelty_score")
-        return snapshot.predictive_variance(student, gamma, self.reg)
+        snapshot, params = self._snapshot_and_params(("reg", "T_base", "delta"), "novelty_score")
+        student, gamma = self._student_and_responsibilities(snapshot, X, "novelty_score", params)
+        return snapshot.predictive_variance(student, gamma, params["reg"])
 
     def select_reg(self, X_val, y_val, regs=None, sample_weight=None):
         """Choose ``reg`` on held-out rows after learning; set the best one.
@@ -737,21 +793,21 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         >>> bool(scores.max() == clf.score(X[1::2], y[1::2]))
         True
         """
-        check_is_fitted(self)
+        snapshot, params = self._snapshot_and_params(("kappa", "T_base", "delta"), "select_reg")
         regs = np.logspace(-4, 2, 25) if regs is None else regs
         regs = np.asarray(regs, dtype=np.float64)
-        if regs.ndim != 1 or regs.size == 0 or not np.all(np.isfinite(regs) & (regs > 0)):
+        if regs.ndim != 1 or regs.size == 0 or not np.all(np.isfinite(regs) & (regs >= MIN_REG)):
             raise ValueError(
-                f"regs must be a non-empty 1-D array of positive numbers, got {regs!r}."
+                f"regs must be a non-empty 1-D array of finite numbers of at least {MIN_REG}, "
+                f"got {regs!r}."
             )
-        snapshot = self._snapshot
-        student, gamma = self._student_and_responsibilities(snapshot, X_val, "select_reg")
+        student, gamma = self._student_and_responsibilities(snapshot, X_val, "select_reg", params)
         y_val, sample_weight = to_numpy(y_val), to_numpy(sample_weight)
         check_call_targets(y_val)
         learned = snapshot.learned_mask
         scores = []
         for logit_weights in snapshot.reg_path(regs):
-            logits = snapshot.logits(student, gamma, self.kappa, logit_weights=logit_weights)
+            logits = snapshot.logits(student, gamma, params["kappa"], logit_weights=logit_weights)
             y_pred = snapshot.classes[to_numpy(_learned_argmax(logits, learned))]
             scores.append(accuracy_score(y_val, y_pred, sample_weight=sample_weight))
         scores = np.asarray(scores)
@@ -779,11 +835,12 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         """
         check_is_fitted(self)
         check_is_fitted(other)
+        checked_params(self, ("reg", "solver", "max_call_records"), "merge")
         _check_mergeable(self, other)
         classes_ = grow_label_set(self.classes_, None, other.classes_)
-        self._snapshot = _state.merged(
-            self._snapshot, other._snapshot, classes_, self.reg, self.solver
-        )
+        merged = _state.merged(self._snapshot, other._snapshot, classes_, self.reg, self.solver)
+        records = capped_records(merged.call_records, self.max_call_records)
+        self._snapshot = merged if records is merged.call_records else replace(merged, call_records=records)
         return self
 
 

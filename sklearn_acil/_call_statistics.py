@@ -93,7 +93,8 @@ class CallModel:
 
     ``classes`` is the label set after the call; ``projection`` and ``centers`` are
     the fitted projection and frozen partition the call's student rows go through;
-    ``compute_dtype`` is the dtype of the component products (the state is float64).
+    ``compute_dtype`` is the dtype of the component products (the state is float64);
+    ``max_call_records`` how many calls' records the state keeps (None: all).
     """
 
     classes: np.ndarray
@@ -108,6 +109,7 @@ class CallModel:
     gmm_scaling: bool
     hinf_gamma: float | None
     compute_dtype: str = "float64"
+    max_call_records: int | None = None
 
     @classmethod
     def for_call(cls, est, classes, projection, centers):
@@ -125,6 +127,7 @@ class CallModel:
             gmm_scaling=est.gmm_scaling,
             hinf_gamma=est.hinf_gamma,
             compute_dtype=est.compute_dtype,
+            max_call_records=est.max_call_records,
         )
 
     def student_rows(self, X):
@@ -437,8 +440,32 @@ def absorb(previous, model, call, positions, solver):
         previous.centers,
         previous.n_calls + 1,
         reg=previous.reg,
-        call_records=appended_record(previous.call_records, eta, _fingerprint(model, call)),
+        call_records=capped_records(
+            appended_record(previous.call_records, eta, _fingerprint(model, call)),
+            model.max_call_records,
+        ),
     )
+
+
+def capped_records(records, max_calls):
+    """``records`` (blocks, oldest first) without the oldest calls beyond ``max_calls``.
+
+    None keeps them all. Whole blocks are dropped and the first one kept is
+    sliced (a copy of its own: the state owns its arrays), so the cost is that
+    of one block, whatever the stream's length.
+    """
+    if max_calls is None:
+        return records
+    excess = sum(len(block) for block in records) - max_calls
+    while excess > 0:
+        first = records[0]
+        if len(first) <= excess:
+            records, excess = records[1:], excess - len(first)
+        else:
+            kept = np.array(first[excess:])
+            kept.setflags(write=False)
+            records, excess = (kept,) + records[1:], 0
+    return records
 
 
 def _fingerprint(model, call):

@@ -9,6 +9,7 @@ of any array-API namespace: with ``sklearn.set_config(array_api_dispatch=True)``
 the reference moments live in the input's namespace and on its device.
 """
 
+import warnings
 from numbers import Integral, Real
 
 from sklearn.base import BaseEstimator, OneToOneFeatureMixin, TransformerMixin, _fit_context
@@ -23,8 +24,10 @@ from ._alignment import (
     _namespace_and_device,
     _population_variance,
     _source_moments,
+    check_finite_moments,
 )
 from ._utils import rollback_on_error
+from ._validation import checked_params
 
 __all__ = ["SessionAligner", "OnlineSession"]
 
@@ -103,6 +106,7 @@ def _causal_align(
     if xp is None:
         xp, device_ = _namespace_and_device(X)
     means, variances, new_state = _running_moments(X, *state, xp=xp, device_=device_)
+    check_finite_moments(xp, means, variances)
     aligned = _moment_align(X, means, variances + eps, reference_mean, reference_var, eps, xp=xp)
     # Row i of the chunk is row state[0] + i of the session: the warming rows
     # are a prefix of the chunk.
@@ -125,7 +129,8 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
 
     where ``mu_s, var_s`` are, with ``mode="session"``, the moments of all rows
     of ``X`` and, with ``mode="causal"``, those of rows ``0..i`` for row ``i``
-    (cumulative, ddof=0). Place it before the projection in an
+    (cumulative, ddof=0). Either way the moments of fewer than ``warm_up`` rows
+    are not used: such rows pass unchanged. Place it before the projection in an
     :class:`IncrementalPipeline`; call ``predict`` once per test session.
 
     Parameters
@@ -137,13 +142,16 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
     eps : float, default=1e-5
         Stabilising constant added once to each variance, as Eq. 1-2 write it.
     warm_up : int, default=10
-        ``mode="causal"`` only: rows ``0..warm_up - 2`` of a session pass
-        unchanged (as without alignment), and row ``i`` is aligned once
-        ``i + 1 >= warm_up`` rows are seen. The moments of a few rows are too
-        noisy to standardise with (one row has variance 0, which would scale
-        by ``1 / sqrt(eps)``); passing the first rows unchanged needs no
-        look-ahead, so each frame still gets its output at once. ``1`` aligns
-        every row.
+        The fewest rows whose moments standardise a row. The moments of a few
+        rows are too noisy to standardise with (one row has variance 0, which
+        would scale by ``1 / sqrt(eps)`` and map every one-row session to the
+        reference mean). With ``mode="causal"`` rows ``0..warm_up - 2`` of a
+        session pass unchanged (as without alignment), and row ``i`` is aligned
+        once ``i + 1 >= warm_up`` rows are seen; passing the first rows unchanged
+        needs no look-ahead, so each frame still gets its output at once. With
+        ``mode="session"`` a session of fewer than ``warm_up`` rows passes
+        unchanged, as causal mode passes them, with a ``UserWarning``. ``1``
+        aligns every row, whatever the session's length.
 
     Attributes
     ----------
@@ -257,6 +265,7 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
                 moments = _merge_moments(0, None, None, X_float, xp=xp)
             else:
                 moments = _merge_moments(self.n_samples_seen_, self.mean_, self.var_, X_float, xp=xp)
+            check_finite_moments(xp, *moments[1:])
         self.n_samples_seen_, self.mean_, self.var_ = moments
         return X, xp
 
@@ -351,20 +360,35 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
         -------
         X_out : array of shape (n_samples, n_features)
             The aligned rows, in the input's float dtype, namespace and device.
+
+        Raises
+        ------
+        ValueError
+            If the session's moments overflow float64 (entries of about 1e154
+            or more): rescale the features.
         """
         check_is_fitted(self)
+        params = checked_params(self, ("mode", "eps", "warm_up"), "transform")
+        mode, eps, warm_up = params["mode"], params["eps"], params["warm_up"]
         check_same_namespace(X, self, attribute="mean_", method="transform")
         xp, device_ = _namespace_and_device(X)
         X = validate_data(self, X, reset=False, dtype=[xp.float64, xp.float32])
         X_float = xp.astype(X, _max_precision_float_dtype(xp, device_), copy=False)
-        if self.mode == "session":
-            source_mean, source_var = _source_moments(X_float, self.eps, xp=xp)
-            aligned = _moment_align(
-                X_float, source_mean, source_var, self.mean_, self.var_, self.eps, xp=xp
+        if mode == "session" and X.shape[0] < warm_up:
+            warnings.warn(
+                f"SessionAligner(mode='session'): this session has {X.shape[0]} rows, "
+                f"fewer than warm_up={warm_up}; its moments are too noisy to "
+                "standardise with, so it passes unchanged (as causal mode passes its "
+                "first rows). Lower warm_up to align such sessions anyway.",
+                UserWarning,
             )
+            aligned = xp.asarray(X_float, copy=True)
+        elif mode == "session":
+            source_mean, source_var = _source_moments(X_float, eps, xp=xp)
+            aligned = _moment_align(X_float, source_mean, source_var, self.mean_, self.var_, eps, xp=xp)
         else:
             aligned, _ = _causal_align(
-                X_float, self.mean_, self.var_, self.eps, self.warm_up, xp=xp, device_=device_
+                X_float, self.mean_, self.var_, eps, warm_up, xp=xp, device_=device_
             )
         return xp.astype(aligned, X.dtype, copy=False)
 
@@ -455,11 +479,12 @@ class OnlineSession:
 
     def __init__(self, aligner):
         check_is_fitted(aligner)
+        params = checked_params(aligner, ("eps", "warm_up"), "new_session")
         self.aligner = aligner
         # The aligner replaces its arrays on each call, never edits them in
         # place, so holding them fixes the reference for this session.
         self._reference_mean = aligner.mean_
-        self._reference = (aligner.mean_, aligner.var_, aligner.eps, aligner.warm_up)
+        self._reference = (aligner.mean_, aligner.var_, params["eps"], params["warm_up"])
         self._state = (0, None, None)
 
     @property

@@ -15,6 +15,7 @@ from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, check_random_state, column_or_1d, validate_data
 
 from ._utils import rollback_on_error
+from ._validation import checked_params
 
 __all__ = ["SpatialQuantizer"]
 
@@ -249,9 +250,10 @@ class SpatialQuantizer(TransformerMixin, BaseEstimator):
             Place label of each position, in ``0 .. n_places_ - 1``.
         """
         check_is_fitted(self)
+        method = checked_params(self, ("method",), "transform")["method"]
         X = validate_data(self, X, dtype=np.float64, reset=False)
         nearest = pairwise_distances_argmin(X, self.cluster_centers_) if X.shape[0] else np.empty(0, np.int64)
-        if self.method == "grid":
+        if method == "grid":
             cells = _grid_cells(X, self.origin_, self.cell_size_)
             # Label the union of fitted and queried cells at once: a queried cell
             # that is one of the fitted ones takes that cell's place.

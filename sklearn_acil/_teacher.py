@@ -19,6 +19,7 @@ from ._array_api import (
     to_numpy,
 )
 from ._targets import cosine_logits, l2_rows, onehot_targets
+from ._validation import checked_params
 
 # Eq. 8: eps_stable = 1e-5 * Tr(R) / D.
 _STABILITY = 1e-5
@@ -174,9 +175,10 @@ class TaskSpecialistTeacher(ClassifierMixin, BaseEstimator):
 
     def _logits(self, X, method):
         check_is_fitted(self)
+        kappa = checked_params(self, ("kappa",), method)["kappa"]
         X = validate_data(self, X, dtype=input_namespace(X).float64, reset=False)
         check_same_namespace(X, self, attribute="coef_", method=method)
-        return cosine_logits(l2_rows(X), self.coef_, self.kappa)
+        return cosine_logits(l2_rows(X), self.coef_, kappa)
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

@@ -1,6 +1,9 @@
-"""scikit-learn's input validation, with its checks of a plain numpy call done directly."""
+"""scikit-learn's input and parameter validation, made cheap for a streaming call."""
+
+import weakref
 
 import numpy as np
+from sklearn.utils._param_validation import validate_parameter_constraints
 from sklearn.utils.validation import _check_feature_names, _check_n_features, validate_data
 
 # Label dtypes that column_or_1d and check_classification_targets pass as they are:
@@ -84,3 +87,56 @@ def _is_plain_label_vector(y, n_samples):
         and y.dtype.kind in _PLAIN_LABEL_KINDS
         and y.shape[0] == n_samples
     )
+
+
+# Per estimator, the parameter values last found valid (the objects themselves).
+# Weak keys: the memo neither keeps an estimator alive nor is part of its state
+# (a prediction must not change the estimator's ``__dict__``, and a pickle or a
+# skops file holds only what the estimator holds).
+_VALIDATED = weakref.WeakKeyDictionary()
+_UNSEEN = object()
+
+
+def checked_params(estimator, names, method, attributes=None):
+    """The values of the parameters ``names``, checked where they act.
+
+    scikit-learn validates ``_parameter_constraints`` in ``fit`` and in a first
+    ``partial_fit`` only; a parameter changed after fitting (``set_params``, or
+    an assignment) would otherwise act unchecked in a later ``partial_fit``,
+    ``predict`` or ``transform``. The values are checked with scikit-learn's
+    :func:`~sklearn.utils._param_validation.validate_parameter_constraints`
+    against the estimator's own constraints, which raises
+    :class:`~sklearn.utils._param_validation.InvalidParameterError` (a
+    ``ValueError``) before the caller has changed anything. A call that finds the
+    very objects it checked last for this estimator skips the check: an object
+    found valid stays valid, so a stream validates once, then after each change.
+
+    Parameters
+    ----------
+    estimator : estimator instance
+        The estimator whose parameters act.
+    names : tuple of str
+        The parameters the caller reads.
+    method : str
+        The caller's name, for the error message.
+    attributes : dict, default=None
+        The estimator's attributes as the caller read them in one go (a copy of
+        its ``__dict__``), so that its parameters and its fitted state come from
+        one read; None reads them here.
+
+    Returns
+    -------
+    params : dict
+        The values of ``names``, in that order.
+    """
+    if attributes is None:
+        attributes = vars(estimator).copy()
+    params = {name: attributes[name] for name in names}
+    known = _VALIDATED.get(estimator, {})
+    if any(known.get(name, _UNSEEN) is not value for name, value in params.items()):
+        validate_parameter_constraints(
+            estimator._parameter_constraints, params, caller_name=f"{type(estimator).__name__}.{method}"
+        )
+        _VALIDATED[estimator] = {**known, **params}
+    return params
+

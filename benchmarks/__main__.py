@@ -226,7 +226,17 @@ def _check_numbers(args):
 
 
 def _check_output_directory(out):
-    """Create ``out`` and write a file into it now, rather than find it unwritable after the training."""
+    """Create ``out`` and write a file into it now, rather than find it unwritable after the training.
+
+    The reports replace ``out`` as a whole folder (see `reports.write_reports`), so
+    it may not be the working directory or a folder that holds it.
+    """
+    target = Path(out).resolve()
+    if Path.cwd() == target or target in Path.cwd().parents:
+        raise UsageError(
+            f"--out {out}: the reports replace that folder whole, and it holds the working "
+            "directory; name a folder of its own (the default is results)."
+        )
     try:
         Path(out).mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=out, prefix=".write-test-"):

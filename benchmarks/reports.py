@@ -4,15 +4,32 @@ What they say lives in three modules, each a function of the one results object
 (`results.BenchmarkResults`, built once after the runs): `tables` (the paper's
 layouts and the Markdown report), `plots` (the figures) and `record` (the JSON
 record and the environment). This module only decides which files a run gets and
-writes them.
+writes them, all at once: into a new folder beside the output folder, swapped in
+when complete, so that the output folder holds one whole run (or the previous one).
 """
 
+import contextlib
+import json
+import os
+import secrets
+import shutil
 from pathlib import Path
 
 from . import plots, record, tables
 from .registry import PROPOSED_ROW
 
-__all__ = ["heatmap_row", "write_reports"]
+__all__ = ["REPORT_FILES", "heatmap_row", "write_reports"]
+
+#: Every file name `write_reports` may write. They belong to a run: a new run's
+#: folder never takes one of them over from the previous run's (a table the new
+#: run has no rows for must not stay behind from the old one), while any other
+#: entry of the output folder (``speed.md`` of ``python -m benchmarks speed``, the
+#: user's own files) is carried over into it.
+REPORT_FILES = frozenset(
+    [f"{name}{suffix}.csv" for name in ("table1", "table2", "table3") for suffix in ("", "_spread")]
+    + ["sessions.csv", "summary.csv", "report.md", "results.json"]
+    + ["all_accuracy.png", "da_modes.png", "test_time.png", "accuracy_matrix.png"]
+)
 
 
 def heatmap_row(results, wanted=None):
@@ -47,9 +64,27 @@ def write_reports(results, stream_info, config, out_dir, heatmap=None):
     -------
     dict of str -> pathlib.Path
         What was written, by kind.
+
+    Notes
+    -----
+    The files are written into a new folder beside ``out_dir`` (``.NAME.writing-*``),
+    which takes over the other entries of ``out_dir`` (hard links where the file
+    system allows, else copies), and then replaces ``out_dir`` by two renames: the
+    old folder aside (``.NAME.previous-*``), the new one in its place; the old one
+    is then deleted. A failure or a Ctrl-C before the swap leaves ``out_dir`` as it
+    was; one between the two renames puts the old folder back. Only a crash of
+    the process itself (a kill, a power cut) between them can leave the previous
+    run as ``.NAME.previous-*`` beside a missing ``out_dir``. Two runs writing the
+    same ``out_dir`` at once each replace the folder whole, the last one winning.
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    with _swapped_in(out) as staging:
+        written = _write_files(staging, results, stream_info, config, heatmap)
+    return {kind: out / path.name for kind, path in written.items()}
+
+
+def _write_files(out, results, stream_info, config, heatmap):
+    """Write the run's files into the folder ``out``; return them by kind."""
     multi = len(results.seeds) > 1
     written = {}
 
@@ -85,3 +120,77 @@ def write_reports(results, stream_info, config, out_dir, heatmap=None):
     (out / "results.json").write_text(record.to_json(payload), encoding="utf-8")
     written["results"] = out / "results.json"
     return written
+
+
+@contextlib.contextmanager
+def _swapped_in(out):
+    """A new empty folder beside ``out`` that replaces ``out`` when the block succeeds.
+
+    ``out`` may be missing (it is then made) or a symbolic link (the folder it
+    points to is replaced). If the block raises, the new folder is deleted and
+    ``out`` is untouched.
+    """
+    target = Path(os.path.abspath(out)).resolve()
+    target.parent.mkdir(parents=True, exist_ok=True)
+    # mkdir, not mkdtemp: the folder gets the umask's mode, as a folder made by
+    # hand would (mkdtemp's is 0700); the suffix is random, so the name is ours.
+    suffix = secrets.token_hex(6)
+    staging = target.parent / f".{target.name}.writing-{suffix}"
+    staging.mkdir()
+    try:
+        yield staging
+        if target.exists():
+            shutil.copymode(target, staging)
+            _carry_over(target, staging)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    if not target.exists():
+        os.rename(staging, target)
+        return
+    previous = target.parent / f".{target.name}.previous-{suffix}"
+    os.rename(target, previous)
+    try:
+        os.rename(staging, target)
+    except BaseException:
+        os.rename(previous, target)
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    # The new run is in place: a folder left behind here would only waste space.
+    shutil.rmtree(previous, ignore_errors=True)
+
+
+def _carry_over(old, new):
+    """Put into ``new`` every entry of ``old`` that is not a file of a run.
+
+    Entries named in ``REPORT_FILES`` or in the old run's ``results.json`` are the
+    old run's own and stay behind; the others (and the insides of folders) are
+    hard-linked, or copied where the file system has no hard links.
+    """
+    own = REPORT_FILES | _recorded_files(old / "results.json")
+    for entry in old.iterdir():
+        if entry.name in own or (new / entry.name).exists():
+            continue
+        if entry.is_symlink():
+            os.symlink(os.readlink(entry), new / entry.name)
+        elif entry.is_dir():
+            shutil.copytree(entry, new / entry.name, symlinks=True, copy_function=_link_or_copy)
+        else:
+            _link_or_copy(entry, new / entry.name)
+
+
+def _recorded_files(results_json):
+    """File names a run's ``results.json`` lists as its own (none if it is unreadable)."""
+    try:
+        files = json.loads(results_json.read_text(encoding="utf-8")).get("files", {})
+        return {name for name in files.values() if isinstance(name, str)}
+    except (OSError, ValueError, AttributeError):
+        return set()
+
+
+def _link_or_copy(source, destination):
+    try:
+        os.link(source, destination)
+    except OSError:
+        shutil.copy2(source, destination)
+    return destination

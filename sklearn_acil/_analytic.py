@@ -227,9 +227,8 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     -----
     The combined factor of Eq. 14, ``eta = eta_gmm * eta_hinf``, multiplies each
     call's Gram term. Memory is O(d^2 + dC) per component, whatever the number of
-    rows streamed, plus the call records of :meth:`unlearn`: 48 bytes per call
-    (about 4.7 MB of pickle after 10^5 one-row calls), O(calls) unless
-    ``max_call_records`` caps them.
+    rows streamed, plus the call records of :meth:`unlearn`: 48 bytes per call,
+    so O(calls) unless ``max_call_records`` caps them.
 
     Every call builds a new immutable state (label set, learned classes, R or K
     and Q per component, fitted projection and partition) and swaps it in with one

@@ -415,14 +415,19 @@ class SessionAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
 
         Read by ``tests/test_common.py`` and ``python -m benchmarks conformance``.
         """
-        expected = {
-            "check_methods_subset_invariance": (
+        expected = {}
+        # The check compares transform of the training rows with transform of
+        # each row alone. In session mode a lone row passes unchanged (fewer than
+        # warm_up rows) and the training rows as one session map to themselves,
+        # so the check passes there unless warm_up=1, though a row's output does
+        # depend on its session's other rows.
+        if self.mode == "causal" or self.warm_up <= 1:
+            expected["check_methods_subset_invariance"] = (
                 "transform treats its rows as one session: mode='session' "
                 "standardises them with their own moments and mode='causal' with "
                 "the moments of the rows up to each one, so a row's output "
                 "depends on the other rows (by design)"
             )
-        }
         if self.mode == "causal":
             order = (
                 "mode='causal' aligns row i with the moments of rows 0..i, so the "

@@ -1,5 +1,6 @@
 """scikit-learn's input and parameter validation, made cheap for a streaming call."""
 
+import operator
 import weakref
 
 import numpy as np
@@ -89,12 +90,11 @@ def _is_plain_label_vector(y, n_samples):
     )
 
 
-# Per estimator, the parameter values last found valid (the objects themselves).
-# Weak keys: the memo neither keeps an estimator alive nor is part of its state
-# (a prediction must not change the estimator's ``__dict__``, and a pickle or a
-# skops file holds only what the estimator holds).
+# Per estimator and tuple of parameter names, the values last found valid (the
+# objects themselves). Weak keys: the memo neither keeps an estimator alive nor
+# is part of its state (a prediction must not change the estimator's ``__dict__``,
+# and a pickle or a skops file holds only what the estimator holds).
 _VALIDATED = weakref.WeakKeyDictionary()
-_UNSEEN = object()
 
 
 def checked_params(estimator, names, method, attributes=None):
@@ -131,12 +131,17 @@ def checked_params(estimator, names, method, attributes=None):
     """
     if attributes is None:
         attributes = vars(estimator).copy()
-    params = {name: attributes[name] for name in names}
-    known = _VALIDATED.get(estimator, {})
-    if any(known.get(name, _UNSEEN) is not value for name, value in params.items()):
+    values = tuple(map(attributes.__getitem__, names))
+    known = _VALIDATED.get(estimator)
+    last = None if known is None else known.get(names)
+    # Identity, not equality: NaN != NaN, and 1 == True.
+    if last is None or not all(map(operator.is_, last, values)):
         validate_parameter_constraints(
-            estimator._parameter_constraints, params, caller_name=f"{type(estimator).__name__}.{method}"
+            estimator._parameter_constraints,
+            dict(zip(names, values)),
+            caller_name=f"{type(estimator).__name__}.{method}",
         )
-        _VALIDATED[estimator] = {**known, **params}
-    return params
-
+        if known is None:
+            known = _VALIDATED.setdefault(estimator, {})
+        known[names] = values
+    return dict(zip(names, values))

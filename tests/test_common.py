@@ -190,8 +190,10 @@ def test_neural_adapter_output_and_feature_name_checks(check):
 
 # --- SessionAligner (test-time alignment) -------------------------------------
 
-# Its expected failures (session modes are not row-wise; causal is order-dependent)
-# are declared by the estimator, with their reasons, for the conformance run too.
+# Its expected failures (causal mode is not row-wise and order-dependent; session
+# mode is not row-wise either, which scikit-learn's subset check cannot see with
+# warm_up > 1) are declared by the estimator, with their reasons, for the
+# conformance run too.
 @parametrize_with_checks(
     [SessionAligner(), SessionAligner(mode="causal")],
     expected_failed_checks=lambda est: est._expected_failed_checks(),
@@ -237,9 +239,11 @@ PIPELINE_XFAIL = {
     expected_failed_checks=lambda est: (
         {
             **PIPELINE_XFAIL,
-            "check_methods_subset_invariance": est[0]._expected_failed_checks()[
-                "check_methods_subset_invariance"
-            ],
+            **{
+                check: reason
+                for check, reason in est[0]._expected_failed_checks().items()
+                if check == "check_methods_subset_invariance"
+            },
         }
         if isinstance(est[0], SessionAligner)
         else PIPELINE_XFAIL

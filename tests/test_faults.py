@@ -287,7 +287,16 @@ def _folder(path):
     return {p.name: p.read_bytes() for p in sorted(path.iterdir())}
 
 
+def _quick_plot(*args):
+    """A stand-in for the plots (matplotlib takes seconds): the path's file, written."""
+    path = args[-1]
+    path.write_bytes(repr(args[1:-1]).encode())
+    return path
+
+
 def test_interrupted_report_write_leaves_the_previous_run(tmp_path, monkeypatch):
+    for name in ("plot_all_accuracy", "plot_da_modes", "plot_test_time", "plot_accuracy_matrix"):
+        monkeypatch.setattr(reports.plots, name, _quick_plot)
     out = tmp_path / "results"
     reports.write_reports(_results(0.8, 2), {**INFO, "seeds": [0, 1]}, {"run": 1}, out)
     (out / "speed.md").write_text("another command's report")
@@ -328,19 +337,19 @@ def _one_row_stream(clf, n_calls):
     return rows, labels
 
 
-@pytest.mark.parametrize("cap", [0, 16])
-def test_capped_call_records_bound_the_pickled_size(cap):
-    sizes = {}
-    for n_calls in (200, 2000):
-        clf = ACILClassifier(max_call_records=cap)
-        _one_row_stream(clf, n_calls)
-        assert len(clf._snapshot.call_etas) == cap
-        sizes[n_calls] = len(pickle.dumps(clf))
-    assert sizes[2000] - sizes[200] < 64
+def test_capped_call_records_bound_the_pickled_size():
     uncapped = ACILClassifier()
-    _one_row_stream(uncapped, 2000)
-    # 48 bytes a call without a cap
-    assert len(pickle.dumps(uncapped)) - sizes[2000] > 40 * (2000 - 1 - cap)
+    _one_row_stream(uncapped, 600)
+    for cap in (0, 16):
+        sizes = {}
+        for n_calls in (60, 600):
+            clf = ACILClassifier(max_call_records=cap)
+            _one_row_stream(clf, n_calls)
+            assert len(clf._snapshot.call_etas) == cap
+            sizes[n_calls] = len(pickle.dumps(clf))
+        assert sizes[600] - sizes[60] < 64
+        # 48 bytes a call without a cap
+        assert len(pickle.dumps(uncapped)) - sizes[600] > 40 * (600 - 1 - cap)
 
 
 def test_capped_records_say_which_calls_can_still_be_unlearned():

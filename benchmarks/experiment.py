@@ -93,7 +93,9 @@ def _warm_up(estimator, stream, predictors, n_rows=64):
     rows = np.flatnonzero(stream.task_rows(0))[:n_rows]
     estimator.partial_fit(stream.X_train[rows], stream.y_train[rows], classes=stream.classes)
     for predict in predictors.values():
-        predict(estimator, stream.X_train[rows[:8]])
+        # 16 rows: a test-time SessionAligner passes a session of fewer than its
+        # warm_up (10) rows unchanged and warns; the warm-up takes the aligned path.
+        predict(estimator, stream.X_train[rows[:16]])
 
 
 def _parallel_outcomes(jobs, n_jobs, tasks_bar):

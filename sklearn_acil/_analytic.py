@@ -193,8 +193,8 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         of small calls holds O(d^2 + dC) memory per component and no more. Whole
         calls whose record was dropped cannot be unlearned any more where whole
         calls are the unit (teacher or unscented targets, ``gmm_scaling``):
-        their rows raise ValueError as rows of no recorded call. One-hot targets without ``gmm_scaling`` unlearn any
-        learned rows without the records.
+        their rows raise ValueError as rows of no recorded call. One-hot targets
+        without ``gmm_scaling`` unlearn any learned rows without the records.
 
     Attributes
     ----------
@@ -519,9 +519,11 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     def _snapshot_and_params(self, names, method):
         """The snapshot and the (validated) parameters ``names``, from one read of the attributes.
 
-        A copy of the attribute dict is one atomic read: a ``partial_fit`` and a
-        ``set_params`` running in another thread are each seen wholly or not at
-        all, so a prediction never combines a state with a ``reg`` it never had.
+        A copy of the attribute dict is one atomic read, the attributes as they
+        were at one moment: a ``partial_fit`` (one rebinding of the snapshot)
+        followed by ``set_params(reg=...)`` in another thread is seen not at all,
+        in part (new state, old reg) or wholly, never as the old state with the
+        new reg, a state the estimator never had.
         """
         check_is_fitted(self)
         attributes = vars(self).copy()

@@ -3,8 +3,9 @@
 ``parametrize_with_checks`` runs scikit-learn's API checks. The checks it leaves out
 (parameter validation, DataFrame column names, set_output and feature names for the
 transformers) are called explicitly. An expected failure is declared here with its
-reason. The neural estimators (D-DA and the baselines) train with torch: their
-checks are skipped when torch is not installed.
+reason (the streaming baselines need none). The neural estimators (D-DA and the
+neural baselines) train with torch: their checks are skipped when torch is not
+installed.
 """
 
 import pytest
@@ -22,6 +23,7 @@ from sklearn.utils.estimator_checks import (
     parametrize_with_checks,
 )
 
+from baselines import KNNRetrieval, NearestClassMean, RanPAC, StreamingLDA
 from sklearn_acil import (
     ACILClassifier,
     AnalyticClassifier,
@@ -54,6 +56,13 @@ except ImportError:
     HAS_TORCH = False
 else:
     HAS_TORCH = True
+
+try:
+    import faiss  # noqa: F401
+except ImportError:
+    HAS_FAISS = False
+else:
+    HAS_FAISS = True
 
 needs_torch = pytest.mark.skipif(
     not HAS_TORCH, reason="the neural estimators train with torch, which is not installed"
@@ -336,4 +345,36 @@ def test_sklearn_compatible_baseline(estimator, check):
 )
 @pytest.mark.parametrize("estimator", BASELINES, ids=_estimator_name)
 def test_baseline_param_and_column_name_checks(estimator, check):
+    check(type(estimator).__name__, clone(estimator))
+
+
+# --- The streaming baselines (no torch) ---------------------------------------
+
+STREAMING_BASELINES = [
+    KNNRetrieval(),
+    KNNRetrieval(n_neighbors=3, metric="euclidean"),
+    NearestClassMean(),
+    NearestClassMean(metric="euclidean"),
+    StreamingLDA(),
+    StreamingLDA(shrinkage=0.0),
+    RanPAC(n_components=64, random_state=0),
+    RanPAC(n_components=64, reg=1.0, random_state=0),
+]
+# The optional faiss backend, where faiss-cpu is installed.
+if HAS_FAISS:
+    STREAMING_BASELINES += [KNNRetrieval(backend="faiss"), KNNRetrieval(n_neighbors=3, backend="faiss")]
+
+
+@parametrize_with_checks(STREAMING_BASELINES)
+def test_sklearn_compatible_streaming_baseline(estimator, check):
+    check(estimator)
+
+
+@pytest.mark.parametrize(
+    "check",
+    [check_param_validation, check_dataframe_column_names_consistency],
+    ids=_check_name,
+)
+@pytest.mark.parametrize("estimator", STREAMING_BASELINES, ids=repr)
+def test_streaming_baseline_param_and_column_name_checks(estimator, check):
     check(type(estimator).__name__, clone(estimator))

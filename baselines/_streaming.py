@@ -25,7 +25,7 @@ from scipy import sparse
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
 from sklearn.utils.metaestimators import available_if
 from sklearn.utils.multiclass import check_classification_targets, unique_labels
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted, column_or_1d, validate_data
 
 
 def grow_rows(array, position, n_rows):
@@ -142,9 +142,9 @@ class StreamingClassifier(ClassifierMixin, BaseEstimator):
         old_classes = self.classes_ if not first_call else np.array([], dtype=y.dtype)
         parts = [y] if first_call else [old_classes, y]
         if classes is not None:
-            declared = np.asarray(classes)
-            check_classification_targets(declared)
-            parts.append(declared)
+            # Not check_classification_targets: a declared label set is all distinct
+            # labels, which that check would take for a regression target.
+            parts.append(column_or_1d(classes))
         # unique_labels sorts, and rejects a mix of strings and numbers.
         new_classes = unique_labels(*parts)
         position = np.searchsorted(new_classes, old_classes)

@@ -3,7 +3,7 @@
 from numbers import Real
 
 import numpy as np
-from scipy.linalg import pinvh
+from scipy.linalg import cho_factor, cho_solve, pinvh
 from scipy.special import softmax
 from sklearn.utils._param_validation import Interval
 
@@ -42,7 +42,8 @@ class StreamingLDA(StreamingClassifier):
     covariance is the pooled within-class scatter divided by the number of rows
     (``Sigma = sum_k sum_{i in k} (x_i - mu_k)(x_i - mu_k)^T / n``), it is shrunk toward
     the identity as ``(1 - shrinkage) Sigma + shrinkage I`` and inverted with a
-    pseudo-inverse (``Lambda``), and class priors are equal (no log-prior term). Their
+    pseudo-inverse (``Lambda``; a Cholesky solve when ``shrinkage > 0`` makes the matrix
+    positive definite, where the two agree), and class priors are equal (no log-prior term). Their
     code updates ``Sigma`` one row at a time with an approximate rule; the update here
     is the exact one, which is what that rule approximates.
 
@@ -114,7 +115,12 @@ class StreamingLDA(StreamingClassifier):
         covariance = scatter / (n_before + codes.size)
         shrunk = (1.0 - self.shrinkage) * covariance
         shrunk.flat[:: n_features + 1] += self.shrinkage
-        coef = means @ pinvh(shrunk)
+        if self.shrinkage > 0:
+            # Sigma + shrinkage I is positive definite: its Cholesky solve equals the
+            # pseudo-inverse at a fraction of the cost of pinvh's eigendecomposition.
+            coef = cho_solve(cho_factor(shrunk), means.T).T
+        else:
+            coef = means @ pinvh(shrunk)
         return {
             "means_": means,
             "covariance_": covariance,

@@ -2,6 +2,7 @@
 
 import doctest
 import pickle
+import warnings
 
 import numpy as np
 import pytest
@@ -179,3 +180,11 @@ def test_fit_forgets_the_stream():
 def test_docstring_examples_run(module):
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
     assert result.failed == 0 and result.attempted > 0
+
+
+def test_declaring_many_classes_at_once_warns_nothing():
+    # Every declared label is distinct: no "could represent a regression problem" warning.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ncm = NearestClassMean().partial_fit([[1.0, 0.0], [0.0, 1.0]], [0, 1], classes=np.arange(100))
+    assert ncm.classes_.size == 100

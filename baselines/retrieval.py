@@ -28,10 +28,30 @@ def _appended(buffer, n_used, rows):
     return buffer
 
 
+class _SklearnIndex:
+    """Brute-force search over ``frames`` by sklearn's ``NearestNeighbors``, fitted on first use.
+
+    ``NearestNeighbors.fit`` validates every stored frame (O(n d)); fitting it at each
+    ``partial_fit`` would cost O(n^2 d / B) over a stream of many small calls. Fitted
+    at the first query instead and kept until a call adds frames (which makes a new
+    index), it is fitted once per stretch of queries.
+    """
+
+    def __init__(self, frames, metric):
+        self.frames = frames
+        self.metric = metric
+        self.fitted = None
+
+    def kneighbors(self, X, n_neighbors):
+        if self.fitted is None:
+            self.fitted = NearestNeighbors(algorithm="brute", metric=self.metric).fit(self.frames)
+        return self.fitted.kneighbors(X, n_neighbors)
+
+
 def _build_index(frames, metric, backend):
     """A nearest-neighbour index over ``frames`` (a view of the stored rows)."""
     if backend == "sklearn":
-        return NearestNeighbors(algorithm="brute", metric=metric).fit(frames)
+        return _SklearnIndex(frames, metric)
     import faiss  # optional: only the faiss backend needs it
 
     index = faiss.IndexFlatIP(frames.shape[1]) if metric == "cosine" else faiss.IndexFlatL2(

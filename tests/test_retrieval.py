@@ -169,9 +169,13 @@ def test_predict_reuses_the_index_until_a_call_adds_frames():
     knn = KNNRetrieval().fit(X[:40], y[:40])
     index = knn._index
     knn.predict(X_test)
+    searcher = index.fitted
     knn.kneighbors(X_test, 5)
-    assert knn._index is index
+    knn.score_samples(X_test)
+    assert knn._index is index and index.fitted is searcher
     knn.partial_fit(X[40:], y[40:])
+    assert knn._index is not index
+    assert knn._index.fitted is None  # fitted at the next query, not by partial_fit
     assert knn.n_samples_fit_ == X.shape[0]
 
 

@@ -4,7 +4,7 @@
 of this package needs, so that each method's module holds only its own statistics:
 
 - sklearn validation (``validate_data`` with ``reset`` at the first call, finite float64
-  input, ``n_features_in_`` / ``feature_names_in_``, ``_parameter_constraints``);
+  input (or another of the method's ``_dtypes``), ``n_features_in_`` / ``feature_names_in_``, ``_parameter_constraints``);
 - a growing label set: ``classes_`` is sorted and holds the labels of ``classes`` (which
   pre-declares labels, at any call) and of every label met; when a new label sorts between
   known ones, the method re-indexes its per-class state with the ``position`` it is given
@@ -88,6 +88,8 @@ class StreamingClassifier(ClassifierMixin, BaseEstimator):
     """
 
     _parameter_constraints: dict = {}
+    # The dtypes rows are validated to (the first one unless the input has another).
+    _dtypes = np.float64
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
@@ -137,7 +139,7 @@ class StreamingClassifier(ClassifierMixin, BaseEstimator):
 
     def _partial_fit(self, X, y, classes):
         first_call = not hasattr(self, "classes_")
-        X, y = validate_data(self, X, y, reset=first_call, dtype=np.float64)
+        X, y = validate_data(self, X, y, reset=first_call, dtype=self._dtypes)
         check_classification_targets(y)
         old_classes = self.classes_ if not first_call else np.array([], dtype=y.dtype)
         parts = [y] if first_call else [old_classes, y]
@@ -229,4 +231,4 @@ class StreamingClassifier(ClassifierMixin, BaseEstimator):
 
     def _validate_query(self, X):
         check_is_fitted(self)
-        return validate_data(self, X, reset=False, dtype=np.float64)
+        return validate_data(self, X, reset=False, dtype=self._dtypes)

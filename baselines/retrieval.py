@@ -20,7 +20,8 @@ def _appended(buffer, n_used, rows):
     needed = n_used + rows.shape[0]
     if buffer is None or buffer.shape[0] < needed:
         capacity = max(needed, 2 * (0 if buffer is None else buffer.shape[0]))
-        grown = np.empty((capacity, *rows.shape[1:]), dtype=rows.dtype)
+        dtype = rows.dtype if buffer is None else buffer.dtype
+        grown = np.empty((capacity, *rows.shape[1:]), dtype=dtype)
         if n_used:
             grown[:n_used] = buffer[:n_used]
         buffer = grown
@@ -97,6 +98,13 @@ class KNNRetrieval(StreamingClassifier):
         the same neighbours up to float32 rounding of near-equal distances. The faiss
         index grows with each call instead of being rebuilt.
 
+    Notes
+    -----
+    Frames are stored in the dtype of the first call's rows when it is float32 (as
+    DINOv2 descriptors often are), else in float64; later rows and queries are cast to
+    it. The storage grows geometrically (its capacity doubles when full), so it holds
+    up to twice the stored frames; a pickle holds only the frames.
+
     Attributes
     ----------
     classes_ : ndarray of shape (n_classes,)
@@ -139,6 +147,9 @@ class KNNRetrieval(StreamingClassifier):
         self.n_neighbors = n_neighbors
         self.metric = metric
         self.backend = backend
+
+    # float32 descriptors are stored as float32: half the memory of float64 copies.
+    _dtypes = [np.float64, np.float32]
 
     def _update(self, X, codes, position, n_classes):
         first_call = not hasattr(self, "n_samples_fit_")
@@ -200,7 +211,7 @@ class KNNRetrieval(StreamingClassifier):
             Indices of the frames in the order they were streamed (``0`` is the first
             row of the first call).
         """
-        X = self._validate_query(X)
+        X = self._validate_query(X).astype(self._frames.dtype, copy=False)
         if n_neighbors is None:
             n_neighbors = self.n_neighbors
         if not isinstance(n_neighbors, Integral) or isinstance(n_neighbors, bool) or n_neighbors < 1:

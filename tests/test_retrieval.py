@@ -60,6 +60,17 @@ def test_streamed_retrieval_equals_sklearns_knn_after_every_call(n_neighbors):
         assert_allclose(distances, want_distances, atol=1e-12)
 
 
+def test_float32_frames_are_stored_as_float32_and_match_sklearn():
+    X, y, X_test = _stream()
+    X32, X_test32 = X.astype(np.float32), X_test.astype(np.float32)
+    knn = KNNRetrieval(n_neighbors=3).partial_fit(X32[:7], y[:7])
+    knn.partial_fit(X[7:], y[7:])  # a float64 call joins the float32 store
+    assert knn._frames.dtype == np.float32
+    reference = KNeighborsClassifier(n_neighbors=3, algorithm="brute", metric="cosine").fit(X32, y)
+    assert_array_equal(knn.predict(X_test32), reference.predict(X_test32))
+    assert_array_equal(knn.kneighbors(X_test)[1], reference.kneighbors(X_test32)[1])
+
+
 def test_votes_tie_to_the_smallest_label_as_in_sklearn():
     # Two frames at the same cosine distance 0 from the query, labels 7 and 3.
     X = np.array([[1.0, 0.0], [2.0, 0.0], [0.0, 1.0]])

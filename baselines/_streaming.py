@@ -201,8 +201,9 @@ class StreamingClassifier(ClassifierMixin, BaseEstimator):
         Returns
         -------
         ndarray of shape (n_samples, n_classes), or (n_samples,) for two classes
-            The method's scores (see its ``_scores``). With two classes, sklearn's
-            binary convention: the second class's score minus the first's.
+            The method's per-class scores (its class documentation says which).
+            With two classes, sklearn's binary convention: the second class's score
+            minus the first's.
         """
         scores = self._masked(self._scores(self._validate_query(X)))
         if scores.shape[1] == 2:

@@ -23,7 +23,9 @@ class NearestClassMean(StreamingClassifier):
         given the class whose mean has the largest cosine similarity with it (the
         usual choice for descriptors compared by angle, such as DINOv2's).
         ``"euclidean"``: raw rows are averaged and the mean at the smallest Euclidean
-        distance wins.
+        distance wins. ``decision_function`` gives the cosine similarity to each mean,
+        or minus the Euclidean distance to it (higher is nearer; a row's largest score
+        is its confidence).
 
     Attributes
     ----------

@@ -54,14 +54,16 @@ class RanPAC(StreamingClassifier):
     ReLU, ``h = max(x W, 0)``. The classifier is the ridge regression of one-hot
     targets on ``h``, ``(G + reg I)^-1 C``, with ``G = sum h h^T`` and ``C = sum h y^T``
     accumulated over the stream: a stream learned in any number of calls gives the
-    weights of all its rows learned at once.
+    weights of all its rows learned at once. ``decision_function`` gives the ridge
+    outputs ``h @ coef_``, ``predict_proba`` their softmax.
 
     The paper's first phase (parameter-efficient fine-tuning of the backbone on the
     first task) is not part of this estimator: it receives fixed features. The paper
-    uses ``n_components = 10,000``; the default here, 1024, keeps the
-    ``n_components^2`` state at 8 MB and the cost of a call (the projection, the Gram
-    update and one symmetric eigendecomposition) at a few seconds for ten thousands of
-    1024-d rows on a single core.
+    uses ``n_components = 10,000``; the default here is 1024. The state grows as
+    ``M^2`` (8 MB at M = 1024, 800 MB at 10,000) and a call of ``n`` rows costs
+    ``O(n d M + n M^2)`` for the update plus ``O(M^3)`` for the eigendecomposition that
+    chooses ``reg``: at 1024 about a hundredth of the state and of the update at 10,000,
+    small enough to stream on a laptop-class CPU.
 
     Parameters
     ----------

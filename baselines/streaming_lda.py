@@ -36,7 +36,8 @@ class StreamingLDA(StreamingClassifier):
     and the shared covariance exactly (Chan et al.'s merge of the running statistics
     with the call's), so the model equals the batch closed form on all rows seen,
     however the stream is split. A query gets the class of the largest linear
-    discriminant ``x^T Lambda mu_k - mu_k^T Lambda mu_k / 2``.
+    discriminant ``x^T Lambda mu_k - mu_k^T Lambda mu_k / 2`` (``decision_function``);
+    ``predict_proba`` is their softmax.
 
     The conventions are those of the authors' public code (``Deep_SLDA``): the shared
     covariance is the pooled within-class scatter divided by the number of rows

@@ -153,9 +153,19 @@ def localization_error(query_positions, predicted_positions):
     return np.linalg.norm(predicted - queries, axis=1)
 
 
+def _flags(values, name):
+    """A 1-D boolean array; 0 / 1 are accepted, anything else (0.5, "no") is an error."""
+    values = column_or_1d(values)
+    if values.dtype != bool:
+        if values.dtype.kind not in "iuf" or not np.isin(values, (0, 1)).all():
+            raise ValueError(f"{name} must hold booleans (or 0 and 1); got {values[:5]!r}.")
+        values = values.astype(bool)
+    return values
+
+
 def _accept_inputs(correct, scores, has_match):
-    correct = column_or_1d(correct).astype(bool, copy=False)
-    has_match = column_or_1d(has_match).astype(bool, copy=False)
+    correct = _flags(correct, "correct")
+    has_match = _flags(has_match, "has_match")
     scores = column_or_1d(check_array(scores, dtype=np.float64, ensure_2d=False, input_name="scores"))
     check_consistent_length(correct, scores, has_match)
     if np.any(correct & ~has_match):

@@ -172,6 +172,16 @@ def test_accept_metrics_reject_inconsistent_inputs():
         accept_average_precision(CORRECT, np.r_[SCORES[:-1], np.nan], HAS_MATCH)
     with pytest.raises(ValueError, match="precision"):
         recall_at_precision(CORRECT, SCORES, HAS_MATCH, precision=1.5)
+    with pytest.raises(ValueError, match="correct must hold booleans"):
+        accept_precision_recall([0.5, 1.0], [0.9, 0.8], [True, True])
+    with pytest.raises(ValueError, match="has_match must hold booleans"):
+        accept_precision_recall([True, False], [0.9, 0.8], ["yes", "no"])
+    # 0 / 1 flags are booleans.
+    for got, want in zip(
+        accept_precision_recall(CORRECT.astype(int), SCORES, HAS_MATCH.astype(float)),
+        accept_precision_recall(CORRECT, SCORES, HAS_MATCH),
+    ):
+        assert_array_equal(got, want)
 
 
 def test_place_centroids_are_the_mean_position_of_each_place():

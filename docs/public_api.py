@@ -12,7 +12,13 @@ PUBLIC_MODULES = (
     ("sklearn_acil.datasets", "Data sets", "The generated lifelong-VPR stream, feature tables, digits."),
     ("sklearn_acil.distributed", "Dask", "The analytic statistics computed on a Dask cluster."),
     ("sklearn_acil.persistence", "Persistence", "Loading skops files of the estimators."),
-    ("baselines", "Neural baselines", "Continual-learning baselines as skorch classifiers (needs torch)."),
+    ("sklearn_acil.metrics", "Place-recognition metrics", "Recall@N, localization error, precision-recall of accepting."),
+    (
+        "baselines",
+        "Baselines",
+        "Streaming baselines without torch (retrieval, class means, streaming LDA, RanPAC) and the neural "
+        "continual-learning baselines as skorch classifiers (need torch).",
+    ),
 )
 
 

@@ -98,7 +98,7 @@ class RanPAC(StreamingClassifier):
         GCV score of each grid value at the last call (only with ``reg="gcv"``).
     n_features_in_ : int
         Number of features.
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Column names, when ``X`` was a DataFrame with string column names.
 
     See Also

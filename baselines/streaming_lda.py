@@ -69,7 +69,7 @@ class StreamingLDA(StreamingClassifier):
         ``-mu_k^T Lambda mu_k / 2``.
     n_features_in_ : int
         Number of features.
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Column names, when ``X`` was a DataFrame with string column names.
 
     See Also

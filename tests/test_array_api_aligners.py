@@ -177,8 +177,11 @@ def test_float32_input_keeps_float32_output_and_float64_state(to_xp, Estimator):
         out = estimator.partial_fit_transform(X32, y)
         _assert_same_place(out, X32)
         assert _numpy(out).dtype == np.float32
-    transformed = estimator.transform(X32)
-    _assert_same_place(transformed, X32)
+    # The first call's 40 rows: a session of fewer than warm_up rows (the second
+    # call's one) would pass a SessionAligner unchanged, not aligned in float64.
+    session32 = to_xp(calls[0][0].astype(np.float32))
+    transformed = estimator.transform(session32)
+    _assert_same_place(transformed, session32)
     assert _numpy(transformed).dtype == np.float32
     state = estimator.mean_ if Estimator is SessionAligner else estimator.reference_mean_
     _assert_same_place(state, X32)

@@ -621,7 +621,7 @@ def side_by_side(
     """
     from tqdm.auto import tqdm
 
-    from ._threads import limited_threads
+    from .._threads import limited_threads
 
     if device is not None:
         import sklearn
@@ -694,7 +694,7 @@ def _peak_rss_of(name, d, batch, n_calls, n_classes):
     number is the stream's working set: the state and each call's temporaries, in
     numpy and torch alike.
     """
-    from ._threads import limited_threads
+    from .._threads import limited_threads
 
     if CONTESTANTS[name][1]:
         import torch  # noqa: F401
@@ -1013,7 +1013,7 @@ def main(argv=None):
         if problem:
             logger.error(problem)
             return 2
-    from ._threads import limited_threads
+    from .._threads import limited_threads
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -82,6 +82,17 @@ def test_measure_memory_rows(tiny_result):
 def test_render_has_targets(tiny_result):
     text = render(tiny_result)
     assert "GFLOP/s" in text and "naive Eq. 16" in text and "peak memory growth" in text
+    assert "| >= 0.8 |" in text and "| >= 20x |" in text and "| <= 5% |" in text
+
+
+def test_side_by_side_goals_are_named_in_the_column_titles():
+    row = {"d": 384, "batch": 2048, "threads": 1, "auto / gram bound": 0.9, "gram_bound_rows_per_s": 1.0}
+    row.update({f"predict-ready / {PUBLIC_F64}": 2.5, f"predict-ready / {PUBLIC_F32}": 0.5})
+    text = render_side_by_side({"contestants": [], "rows": [row], "config": {"n_classes": 3, "rounds": 1, "turn_rows": 4}})
+    for title in ("predict-ready / public f64 (goal >= 2)", "predict-ready / public f32 (goal >= 1)"):
+        assert title in text
+    assert "auto / Gram bound (goal >= 0.8 at 384, 2048)" in text
+    assert "2.50 (met)" in text and "0.50 (NO)" in text and "0.90 (met)" in text
 
 
 def test_speed_command_writes_files(tmp_path, capsys):
@@ -110,6 +121,17 @@ def test_speed_through_module_entry(tmp_path):
     argv = ["speed", "--d", "4", "--batch", "8", "--classes", "2", "--calls", "1", "--slow-calls", "1", "--configs", ""]
     assert cli(argv + ["--memory-rows", "16", "--gemm-size", "8", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "speed.json").is_file()
+
+
+def test_speed_package_runs_as_a_module():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, "-m", "benchmarks.speed", "--help"], capture_output=True, text=True, cwd=root)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("usage: python -m benchmarks speed")
 
 
 def test_public_form_stream_equals_ridge_on_all_rows():
@@ -193,12 +215,18 @@ def test_thread_sweep_times_each_operation_on_both_counts():
 
 def test_docstring_examples_run():
     import doctest
+    import importlib
+    import pkgutil
 
     import benchmarks.speed
 
     if not _has_torch():
         pytest.skip("the public form's example needs torch")
     assert doctest.testmod(benchmarks.speed, optionflags=doctest.NORMALIZE_WHITESPACE).failed == 0
+    for info in pkgutil.iter_modules(benchmarks.speed.__path__, prefix="benchmarks.speed."):
+        if info.name != "benchmarks.speed.__main__":  # running it would run the command
+            module = importlib.import_module(info.name)
+            assert doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE).failed == 0, info.name
 
 
 def test_device_stream_and_public_form_stay_on_the_device():
@@ -227,7 +255,7 @@ def test_device_run_on_torch_cpu_reports_every_contestant(tmp_path):
     """The ``--device cuda`` code path, on torch CPU tensors (no GPU here)."""
     pytest.importorskip("torch")
     if not _core_takes_tensors():
-        pytest.skip("AnalyticClassifier does not take array-API inputs yet (issue 15, deliverable 1)")
+        pytest.skip("AnalyticClassifier does not take array-API inputs yet")
     argv = ["--classes", "3", "--configs", "8x4,6x16", "--thread-counts", "1", "--rounds", "2", "--turn-rows", "8", "--settle", "0"]
     args = build_parser().parse_args(argv + ["--gemm-size", "16", "--no-progress"])
     assert _device_run(args, tmp_path, "cpu") == 0

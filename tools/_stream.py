@@ -1,20 +1,11 @@
-"""The predict-ready stream the tools time: Gaussian classes, ``partial_fit`` then a one-row prediction."""
+"""The predict-ready stream the tools time: ``partial_fit`` then a one-row prediction, turns alternating.
+
+The calls themselves are the benchmark's Gaussian batches
+(``benchmarks.speed.timing.gaussian_batches``).
+"""
 
 import math
 import time
-
-import numpy as np
-
-
-def gaussian_calls(d, n_classes, batch, n_calls, seed=0):
-    """``n_calls`` calls of ``batch`` rows (d features) around one Gaussian center per class."""
-    rng = np.random.default_rng(seed)
-    centers = rng.normal(size=(n_classes, d))
-    calls = []
-    for _ in range(n_calls):
-        y = rng.integers(0, n_classes, batch)
-        calls.append((centers[y] + rng.normal(size=(batch, d)), y))
-    return calls
 
 
 def stream(est, calls, classes):

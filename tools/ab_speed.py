@@ -6,9 +6,10 @@ process. Both stream the same calls (``partial_fit`` of B rows, then
 ``decision_function`` of one row) turn by turn, on one BLAS thread by default; prints
 the fastest turn's time per call of each and the speed-up::
 
-    PYTHONPATH=$PWD python tools/ab_speed.py 81e551a --d 384 --batches 32 256 2048
+    python -m tools.ab_speed 81e551a --d 384 --batches 32 256 2048
 
-Run from the repository's root (git must know ``REV``).
+Run from the repository's root: git must know ``REV``, and "this tree" is the
+``sklearn_acil`` that Python imports from there.
 """
 
 import argparse
@@ -22,10 +23,12 @@ import tempfile
 
 import numpy as np
 import scipy.linalg  # noqa: F401  (loaded first, so that the thread limit reaches its BLAS)
-from _stream import add_stream_arguments, fastest_alternating, gaussian_calls, stream
 from threadpoolctl import threadpool_limits
 
 import sklearn_acil
+from benchmarks.speed.timing import gaussian_batches
+
+from ._stream import add_stream_arguments, fastest_alternating, stream
 
 EARLIER_NAME = "sklearn_acil_earlier"
 
@@ -51,7 +54,7 @@ def import_revision(revision, directory):
 
 def measure(packages, d, n_classes, batch, rounds, turn_rows=2048, seed=0):
     """Fastest seconds per call of each package's ``AnalyticClassifier``, turns alternating."""
-    calls = gaussian_calls(d, n_classes, batch, max(1, turn_rows // batch), seed)
+    calls = gaussian_batches(d, batch, n_classes, max(1, turn_rows // batch), seed)
     classes = np.arange(n_classes)
     estimators = {name: package.AnalyticClassifier() for name, package in packages.items()}
     turns = {name: functools.partial(stream, est, calls, classes) for name, est in estimators.items()}

@@ -5,7 +5,7 @@ round on the same rows, each aligner fitted on a first call of its own namespace
 (torch with ``array_api_dispatch`` on), and the fastest of the repeats counts.
 Prints the milliseconds per call and the torch/numpy time ratio::
 
-    PYTHONPATH=$PWD python tools/aligners_array_api_speed.py --d 384 --batches 2048 32
+    python -m tools.aligners_array_api_speed --d 384 --batches 2048 32
 """
 
 import argparse

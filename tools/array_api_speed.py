@@ -5,7 +5,7 @@ call on the same rows, so that the machine's load hits both alike. A cycle is on
 ``partial_fit`` of B rows then a ``decision_function`` of one row (the predict-ready
 stream of a robot). Prints rows/s per contestant and the torch/numpy time ratio::
 
-    PYTHONPATH=$PWD python tools/array_api_speed.py --d 384 --classes 100 --batches 2048 32
+    python -m tools.array_api_speed --d 384 --classes 100 --batches 2048 32
 
 (The GPU comparison against the public code's form is ``python -m benchmarks speed
 --device cuda``.)
@@ -22,6 +22,7 @@ import sklearn  # noqa: E402
 import torch  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
+from benchmarks.speed.timing import gaussian_batches  # noqa: E402
 from sklearn_acil import ACILClassifier  # noqa: E402
 
 
@@ -34,12 +35,7 @@ def _cycle(est, X, y, probe):
 
 def measure(d, n_classes, batch, n_calls, warmup, seed=0):
     """Median seconds per cycle for numpy and torch-CPU inputs, alternating."""
-    rng = np.random.default_rng(seed)
-    centers = rng.normal(size=(n_classes, d))
-    calls = []
-    for _ in range(warmup + n_calls):
-        y = rng.integers(0, n_classes, batch)
-        calls.append((centers[y] + rng.normal(size=(batch, d)), y))
+    calls = gaussian_batches(d, batch, n_classes, warmup + n_calls, seed)
     estimators = {"numpy": ACILClassifier(), "torch": ACILClassifier()}
     convert = {"numpy": lambda a: a, "torch": torch.asarray}
     inputs = {

@@ -7,7 +7,7 @@ rows, then ``decision_function`` of one row), turn by turn: one with the library
 thresholds, one with every operation left on the library's threads (the thresholds set
 to 0 for its turns). Prints the fastest turn's rows/s of each and their ratio::
 
-    PYTHONPATH=$PWD python tools/blas_threads_speed.py --threads 2 --batches 32 256 2048
+    python -m tools.blas_threads_speed --threads 2 --batches 32 256 2048
 
 On the project's 2-core machine, alone on it (load average about 1.4), d = 384 on 2
 BLAS threads: B = 32 ran 1.37 ms a call with the limits and 15.4 ms without, B = 256
@@ -20,10 +20,12 @@ import argparse
 import functools
 
 import numpy as np
-from _stream import add_stream_arguments, fastest_alternating, gaussian_calls, stream
 from threadpoolctl import threadpool_limits
 
+from benchmarks.speed.timing import gaussian_batches
 from sklearn_acil import AnalyticClassifier, _rls
+
+from ._stream import add_stream_arguments, fastest_alternating, stream
 
 _THRESHOLDS = ("SMALL_PRODUCT_FLOPS", "SMALL_SYMMETRIC_FLOPS", "IDLE_SMALL_SYMMETRIC_FLOPS")
 
@@ -43,7 +45,7 @@ def _turn(est, calls, classes, limited):
 
 def measure(d, n_classes, batch, rounds, turn_rows=2048, seed=0):
     """Fastest seconds per call with and without the limits, turns alternating."""
-    calls = gaussian_calls(d, n_classes, batch, max(1, turn_rows // batch), seed)
+    calls = gaussian_batches(d, batch, n_classes, max(1, turn_rows // batch), seed)
     classes = np.arange(n_classes)
     turns = {
         limited: functools.partial(_turn, AnalyticClassifier(), calls, classes, limited) for limited in (True, False)

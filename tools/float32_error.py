@@ -5,22 +5,24 @@ row) of Gaussian classes through each solver, then the max relative difference o
 from the joint float64 ridge solve ``(reg I + Z^T Z)^{-1} Z^T Y`` of all rows. The
 figures in ``AnalyticClassifier``'s ``compute_dtype`` docstring come from::
 
-    PYTHONPATH=$PWD python tools/float32_error.py --d 384 --classes 100
+    python -m tools.float32_error --d 384 --classes 100
 """
 
 import argparse
 
 import numpy as np
-from _stream import gaussian_calls, stream
 
+from benchmarks.speed.timing import gaussian_batches
 from sklearn_acil import AnalyticClassifier
+
+from ._stream import stream
 
 SOLVERS = ("cholesky", "woodbury", "auto")
 
 
 def stream_errors(d, n_classes, batch, n_calls, seed=0):
     """``{(solver, compute_dtype): max |W - W_closed| / max |W_closed|}`` after ``n_calls`` calls."""
-    calls = gaussian_calls(d, n_classes, batch, n_calls, seed)
+    calls = gaussian_batches(d, batch, n_classes, n_calls, seed)
     X = np.concatenate([X for X, _ in calls])
     y = np.concatenate([y for _, y in calls])
     Z = X / np.linalg.norm(X, axis=1, keepdims=True)

@@ -6,7 +6,7 @@ baseline, the seconds of the whole stream, the seconds per 1,000 queries and the
 its learned arrays (for kNN: its stored frames, which grow with the stream); RanPAC once
 per ``--components`` value::
 
-    PYTHONPATH=$PWD python tools/streaming_baselines_speed.py --rows 15000 --d 1024
+    python -m tools.streaming_baselines_speed --rows 15000 --d 1024
 
 Times are CPU seconds of this process (``time.process_time``): on a machine shared with
 other jobs they are what a turn costs on an idle core, where wall-clock times would
@@ -19,10 +19,12 @@ import time
 
 import numpy as np
 import scipy.linalg  # noqa: F401  (loaded first, so that the thread limit reaches its BLAS)
-from _stream import fastest_alternating, gaussian_calls
 from threadpoolctl import threadpool_limits
 
 from baselines import KNNRetrieval, NearestClassMean, RanPAC, StreamingLDA
+from benchmarks.speed.timing import gaussian_batches
+
+from ._stream import fastest_alternating
 
 
 def state_megabytes(estimator):
@@ -40,7 +42,7 @@ def main():
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--rounds", type=int, default=1)
     args = parser.parse_args()
-    calls = gaussian_calls(args.d, args.classes, args.rows // args.calls, args.calls)
+    calls = gaussian_batches(args.d, args.rows // args.calls, args.classes, args.calls)
     queries = calls[0][0][:1000]
     makers = {
         "knn": KNNRetrieval,

@@ -1,0 +1,7 @@
+"""``python -m benchmarks.speed``: the speed benchmark's command, as ``python -m benchmarks speed``."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

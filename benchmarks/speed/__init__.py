@@ -48,6 +48,8 @@ The modules of the package:
 - ``cli``: the command line (:func:`main`).
 """
 
+# What other code and the tests import from ``benchmarks.speed`` (a few private
+# helpers among them); ``__all__`` is the public part.
 from .bounds import _square_gemm, gemm_rate
 from .cli import _device_run, build_parser, main
 from .comparison import side_by_side

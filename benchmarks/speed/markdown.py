@@ -57,7 +57,8 @@ def render_side_by_side(result):
         if f"predict-ready / {PUBLIC_F64}" in r:
             for public, short in ((PUBLIC_F64, "f64"), (PUBLIC_F32, "f32")):
                 goal = PUBLIC_GOALS[public]
-                line[f"predict-ready / public {short} (goal >= {goal:g})"] = _ratio_cell(r[f"predict-ready / {public}"], goal)
+                title = f"predict-ready / public {short} (goal >= {goal:g})"
+                line[title] = _ratio_cell(r[f"predict-ready / {public}"], goal)
         if f"predict-ready float32 input / {PUBLIC_F32}" in r:
             line["predict-ready f32 input / public f32"] = f"{r[f'predict-ready float32 input / {PUBLIC_F32}']:.2f}"
         if f"predict-ready float32 compute / {PUBLIC_F32}" in r:

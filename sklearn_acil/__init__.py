@@ -15,6 +15,7 @@ from ._analytic import (
     make_variant,
 )
 from ._neural_adapter import DisentangledDomainAdapter
+from ._open_set import OpenSetClassifier
 from ._pipeline import IncrementalPipeline, make_incremental_pipeline
 from ._session import SessionAligner
 from ._spatial import SpatialQuantizer
@@ -31,6 +32,7 @@ __all__ = [
     "HACILClassifier",
     "IncrementalPipeline",
     "MomentAligner",
+    "OpenSetClassifier",
     "SLAMClassifier",
     "SessionAligner",
     "SpatialQuantizer",

@@ -31,13 +31,17 @@ from ._call_statistics import (
     absorb,
     check_labels_learned,
     component_responsibilities,
+    features_in_components,
     in_memory_call,
+    keeps_feature_statistics,
     learned_positions,
     remove,
     student_rows,
 )
 from ._mixture import fit_partition, given_partition
+from ._scores import FEATURE_KINDS, LOGIT_KINDS, learned_columns, logit_score
 from ._state import AnalyticState
+from ._targets import eta_hinf
 from ._utils import check_call_targets, grow_label_set, rollback_on_error
 from ._validation import fast_validate_data
 
@@ -174,6 +178,17 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         (``python -m benchmarks speed``, one thread). Works on array API inputs
         too (the products in float32 on the arrays' device). ``solver="auto"`` chooses
         the form by float64 flop counts either way.
+    keep_feature_statistics : bool, default=False
+        Keep the Gram matrix ``sum w z z^T`` and the class sums ``sum_{y=c} w z``
+        of the student rows (d^2 + dC floats more, 1.5 MB at d = 384, C = 100, and
+        a second Gram product per call), for the feature-space kinds of
+        :meth:`score_samples` (``"mahalanobis"``, ``"relative-mahalanobis"``,
+        ``"cosine"``). Needed only with teacher or unscented targets or with
+        ``gmm_scaling``: with one-hot targets and no ``eta_gmm``, R and Q already
+        hold these sums (``sum_k Q_k`` and ``sum_k (R_k - reg I) / eta``) and the
+        parameter changes nothing. Kept exact under ``partial_fit``, ``merge``,
+        ``unlearn``, ``dask_partial_fit`` and persistence; it takes effect from the
+        first call of a stream (``fit``).
 
     Attributes
     ----------
@@ -293,6 +308,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         "solver": [StrOptions({"auto", "cholesky", "woodbury"})],
         "random_state": ["random_state"],
         "compute_dtype": [StrOptions({"float64", "float32"})],
+        "keep_feature_statistics": ["boolean"],
     }
 
     def __init__(
@@ -313,6 +329,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         solver="auto",
         random_state=None,
         compute_dtype="float64",
+        keep_feature_statistics=False,
     ):
         self.reg = reg
         self.targets = targets
@@ -330,6 +347,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         self.solver = solver
         self.random_state = random_state
         self.compute_dtype = compute_dtype
+        self.keep_feature_statistics = keep_feature_statistics
 
     @_fit_context(prefer_skip_nested_validation=False)
     def fit(self, X, y, sample_weight=None):
@@ -391,7 +409,9 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
                 projection = None if self.projection is None else clone(self.projection).fit(to_numpy(X))
                 student = student_rows(projection, X)
                 centers = self._first_partition(student, sample_weight)
-                previous = AnalyticState.initial(classes_, projection, centers, self.reg, self.solver)
+                previous = AnalyticState.initial(
+                    classes_, projection, centers, self.reg, self.solver, keeps_feature_statistics(self)
+                )
             else:
                 student = student_rows(previous.projection, X)
             model = CallModel.for_call(self, classes_, previous.projection, previous.centers)
@@ -698,6 +718,107 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         student, gamma = self._student_and_responsibilities(snapshot, X, "novelty_score")
         return snapshot.predictive_variance(student, gamma, self.reg)
 
+    def score_samples(self, X, kind="max-softmax"):
+        """Open-set score of each row: higher is more typical of what was learned.
+
+        scikit-learn's outlier convention (``IsolationForest.score_samples``): a
+        query of a learned class should score high, one of a class never learned
+        (an unvisited place) low. :class:`~sklearn_acil.OpenSetClassifier` turns
+        a score into a reject option.
+
+        From the logits over the learned classes (Eq. 17):
+
+        - ``"max-softmax"``: the largest probability of :meth:`predict_proba`
+          (Hendrycks and Gimpel 2017);
+        - ``"max-logit"``: the largest logit, a cosine times ``kappa``;
+        - ``"energy"``: ``logsumexp`` of the logits (the negated free energy, Liu
+          et al. 2020).
+
+        From the weights' posterior: ``"variance"``, minus :meth:`novelty_score`
+        (the predictive variance ``z^T R^{-1} z``, which grows with novelty), in
+        ``[-1 / reg, 0]``.
+
+        From the feature space of the student rows ``z`` (projected if there is a
+        projection, then L2-normalized, as R and Q learn them), read from their
+        exact streamed sums: the Gram matrix ``G = sum w z z^T``, the class sums
+        ``s_c`` and class weights ``n_c`` of the learned classes, ``N = sum n_c``:
+
+        - ``"mahalanobis"``: minus the squared Mahalanobis distance to the
+          nearest class mean ``mu_c = s_c / n_c`` under the tied covariance
+          ``(G - sum_c s_c s_c^T / n_c + reg I) / N`` (Lee et al. 2018; on
+          normalized rows, the "Mahalanobis++" of Mueller and Hein 2025);
+        - ``"relative-mahalanobis"``: that distance less the one to the mean of
+          all learned rows under their total covariance ``(G - s s^T / N + reg I)
+          / N``, negated (Ren et al. 2021);
+        - ``"cosine"``: the largest cosine similarity to a class mean.
+
+        With one-hot targets and no ``gmm_scaling`` these sums are read from R and
+        Q (``sum_k Q_k`` and ``sum_k (R_k - reg I) / eta``; when only K is stored,
+        R comes from one d x d inversion); the other variants need
+        ``keep_feature_statistics=True`` from the first call. Everything is
+        computed from one state snapshot and cached in it (the d x d factors of
+        the feature kinds: d^3 / 3 flops each, once per state and ``reg``); each
+        row's score depends on that row only.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            Rows to score.
+        kind : {"max-softmax", "max-logit", "energy", "variance", "mahalanobis", \
+                "relative-mahalanobis", "cosine"}, default="max-softmax"
+            The score.
+
+        Returns
+        -------
+        scores : ndarray of shape (n_samples,)
+            Higher is more typical of the learned classes. In the namespace and on
+            the device of the rows (array API), as :meth:`decision_function`.
+
+        Raises
+        ------
+        ValueError
+            For an unknown ``kind``, and for a feature-space kind when the state
+            holds no feature statistics.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from sklearn_acil import ACILClassifier
+        >>> rng = np.random.default_rng(0)
+        >>> centers = rng.normal(size=(4, 16))
+        >>> y = np.repeat(np.arange(4), 30)
+        >>> X = centers[y] + 0.3 * rng.normal(size=(120, 16))
+        >>> clf = ACILClassifier().fit(X[y < 3], y[y < 3])  # class 3 never learned
+        >>> scores = clf.score_samples(X, kind="mahalanobis")
+        >>> bool(scores[y < 3].min() > scores[y == 3].max())
+        True
+        """
+        if kind not in SCORE_KINDS:
+            raise ValueError(f"kind must be one of {list(SCORE_KINDS)}, got {kind!r}.")
+        check_is_fitted(self)
+        snapshot = self._snapshot
+        student, gamma = self._student_and_responsibilities(snapshot, X, "score_samples")
+        if kind == "variance":
+            return -snapshot.predictive_variance(student, gamma, self.reg)
+        if kind in LOGIT_KINDS:
+            logits = snapshot.logits(student, gamma, self.kappa, self.reg)
+            return logit_score(kind, learned_columns(logits, snapshot.learned_mask))
+        model = snapshot.feature_model(self.reg, self._components_gram_factor())
+        if model is None:
+            raise ValueError(
+                f"score_samples(kind={kind!r}) reads the Gram matrix and class sums of the "
+                "learned rows; with teacher or unscented targets or gmm_scaling they are "
+                "kept only with keep_feature_statistics=True from the first call. Refit "
+                "with it, or use a kind of the logits."
+            )
+        return model.score(kind, student)
+
+    def _components_gram_factor(self):
+        """The ``eta`` of every call when R and Q hold the feature sums, else None."""
+        if not features_in_components(self.targets, self.unscented, self.gmm_scaling):
+            return None
+        return 1.0 if self.hinf_gamma is None else eta_hinf(self.hinf_gamma)
+
     def select_reg(self, X_val, y_val, regs=None, sample_weight=None):
         """Choose ``reg`` on held-out rows after learning; set the best one.
 
@@ -785,6 +906,10 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
             self._snapshot, other._snapshot, classes_, self.reg, self.solver
         )
         return self
+
+
+#: The kinds of :meth:`AnalyticClassifier.score_samples`, in the order its docstring gives them.
+SCORE_KINDS = (*LOGIT_KINDS, "variance", *FEATURE_KINDS)
 
 
 def _as_state_dtype(X, xp):

@@ -108,6 +108,7 @@ class CallModel:
     gmm_scaling: bool
     hinf_gamma: float | None
     compute_dtype: str = "float64"
+    keeps_features: bool = False
 
     @classmethod
     def for_call(cls, est, classes, projection, centers):
@@ -125,6 +126,7 @@ class CallModel:
             gmm_scaling=est.gmm_scaling,
             hinf_gamma=est.hinf_gamma,
             compute_dtype=est.compute_dtype,
+            keeps_features=keeps_feature_statistics(est),
         )
 
     def student_rows(self, X):
@@ -240,6 +242,52 @@ def logit_moments(scaled_logits, sample_weight):
 
 # --- pass 3: the component sums --------------------------------------------------
 
+def features_in_components(targets, unscented, gmm_scaling):
+    """Whether R and Q already hold the feature statistics of the student rows.
+
+    With one-hot targets ``sum_k Q_k`` is the class sums ``sum_{y=c} w z`` and,
+    without ``eta_gmm`` (whose factor changes from call to call), ``sum_k (R_k -
+    reg I)`` is the constant ``eta`` times the Gram matrix ``sum w z z^T``.
+    """
+    return targets == "onehot" and not unscented and not gmm_scaling
+
+
+def keeps_feature_statistics(est):
+    """Whether a call of ``est`` adds its :class:`FeatureSums` to the state's own copy."""
+    return bool(est.keep_feature_statistics) and not features_in_components(
+        est.targets, est.unscented, est.gmm_scaling
+    )
+
+
+@dataclass(frozen=True)
+class FeatureSums:
+    """``Z^T diag(w) Z`` (d x d) and the class sums ``Z^T diag(w) onehot(y)`` (d x C).
+
+    The sufficient statistics of the student rows themselves (no responsibility,
+    no ``eta``, no targets), for the feature-space open-set scores: kept by the
+    variants whose R and Q do not already hold them (:func:`features_in_components`).
+    Always float64, whatever ``compute_dtype``: the scores read them as exact sums.
+    """
+
+    gram: np.ndarray
+    class_sums: np.ndarray
+
+    def __add__(self, other):
+        return FeatureSums(self.gram + other.gram, self.class_sums + other.class_sums)
+
+
+def feature_sums(student, y_indices, sample_weight, n_classes):
+    """A block's :class:`FeatureSums` of its student rows."""
+    xp = namespace(student)
+    weighted = student * sample_weight[:, None]
+    gram = weighted.T @ student
+    onehot = onehot_targets(y_indices, n_classes, as_sparse=xp is np, like=None if xp is np else student)
+    # onehot^T (w Z) costs B d flops with the sparse one-hot (numpy), then transposed.
+    class_sums = (onehot.T @ weighted).T
+    # Exactly symmetric: (w Z)^T Z rounds its two triangles apart.
+    return FeatureSums((gram + gram.T) / 2, class_sums)
+
+
 # Up to this many flops (2 B d C) a block's one-hot targets are dense: scipy's
 # sparse product costs about 0.15 ms whatever its size, the dense X^T Y as much at
 # 2 B d C = 5e6 (measured at d = 384, C = 100: B = 32, 0.10 against 0.16 ms;
@@ -271,7 +319,8 @@ class ComponentSums:
     ``class_mass[k, c]`` is ``sum w gamma_k`` over the rows labelled c (each
     expert's mass of each class, for the mixture's logits). Also the call's row
     count and the weighted sum and total weight of its student rows (the single
-    center of a first call's one-component partition).
+    center of a first call's one-component partition), and, when the state keeps
+    them, the call's :class:`FeatureSums`.
     """
 
     grams: tuple
@@ -280,6 +329,7 @@ class ComponentSums:
     n_rows: int
     row_sum: np.ndarray
     weight: float
+    features: FeatureSums | None = None
 
     def __add__(self, other):
         return ComponentSums(
@@ -289,6 +339,7 @@ class ComponentSums:
             self.n_rows + other.n_rows,
             self.row_sum + other.row_sum,
             self.weight + other.weight,
+            None if self.features is None else self.features + other.features,
         )
 
     def update(self, k, state, eta, solver, horizon=1):
@@ -323,6 +374,7 @@ class ComponentRows:
     weight: float
     compute_dtype: str = "float64"
     cross_dtype: str = "float64"
+    features: FeatureSums | None = None
 
     def sums(self):
         """The additive :class:`ComponentSums` of these rows (float64, products in ``compute_dtype``)."""
@@ -336,6 +388,7 @@ class ComponentRows:
             self.rows[0].shape[0],
             self.row_sum,
             self.weight,
+            self.features,
         )
 
     def update(self, k, state, eta, solver, horizon=1):
@@ -382,6 +435,7 @@ def component_rows(model, student, targets, y_indices, sample_weight):
         float(xp.sum(sample_weight)),
         model.compute_dtype,
         model.compute_dtype if model.uses_teacher else "float64",
+        feature_sums(student, y_indices, sample_weight, n_classes) if model.keeps_features else None,
     )
 
 
@@ -438,7 +492,18 @@ def absorb(previous, model, call, positions, solver):
         previous.n_calls + 1,
         reg=previous.reg,
         call_records=appended_record(previous.call_records, eta, _fingerprint(model, call)),
+        **_plus_features(previous.widened_features(model.classes), call.features),
     )
+
+
+def _plus_features(features, call_features):
+    """The state's feature statistics (``(gram, class_sums)`` or None) plus a call's."""
+    # A state that keeps none ignores a call's (and a call of an estimator that keeps
+    # none brings none).
+    if features is None or call_features is None:
+        return {}
+    gram, class_sums = features
+    return {"feature_gram": gram + call_features.gram, "feature_class_sums": class_sums + call_features.class_sums}
 
 
 def _fingerprint(model, call):
@@ -518,6 +583,11 @@ def remove(previous, model, call, solver):
     # Each expert's mass of an emptied class is rounding: make it exactly 0.
     class_mass = previous.class_mass - call.class_mass
     class_mass[:, ~learned] = 0.0
+    features = {}
+    if previous.feature_gram is not None and call.features is not None:
+        class_sums = previous.feature_class_sums - call.features.class_sums
+        class_sums[:, ~learned] = 0.0
+        features = {"feature_gram": previous.feature_gram - call.features.gram, "feature_class_sums": class_sums}
     return AnalyticState(
         previous.classes,
         learned,
@@ -528,4 +598,5 @@ def remove(previous, model, call, solver):
         previous.n_calls,
         reg=previous.reg,
         call_records=call_records(previous.call_etas[kept], previous.call_fingerprints[kept]),
+        **features,
     )

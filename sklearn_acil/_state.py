@@ -30,12 +30,12 @@ key the cache by it), and the next call rebases the snapshot with
 :meth:`AnalyticState.with_reg`.
 """
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from . import _posterior, _rls
-from ._array_api import device, mask_like, namespace, place_columns
+from . import _posterior, _rls, _scores
+from ._array_api import add_to_diagonal, device, mask_like, namespace, place_columns
 
 
 def _read_only(array):
@@ -131,6 +131,11 @@ class AnalyticState:
         :attr:`call_fingerprints`).
     solved : dict
         Cache of quantities derived from this state alone (filled on first use).
+    feature_gram, feature_class_sums : ndarray of shape (d, d) and (d, n_classes) or None
+        The Gram matrix ``sum w z z^T`` and the class sums ``sum_{y=c} w z`` of the
+        student rows learned, for the feature-space open-set scores, when the
+        estimator keeps them (``keep_feature_statistics``); None otherwise (and in
+        a snapshot saved before they existed: the class attribute's default).
     """
 
     classes: np.ndarray
@@ -143,21 +148,27 @@ class AnalyticState:
     reg: float
     call_records: tuple
     solved: dict = field(default_factory=dict, repr=False)
+    feature_gram: np.ndarray = None
+    feature_class_sums: np.ndarray = None
 
     def __post_init__(self):
         for name in ("classes", "learned_mask", "class_mass", "centers"):
             object.__setattr__(self, name, _read_only(getattr(self, name)))
+        for name in ("feature_gram", "feature_class_sums"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, _read_only(getattr(self, name)))
         object.__setattr__(self, "call_records", tuple(_read_only(r) for r in self.call_records))
         object.__setattr__(
             self, "components", tuple(_freeze_component(s) for s in self.components)
         )
 
     @classmethod
-    def initial(cls, classes, projection, centers, reg, solver):
+    def initial(cls, classes, projection, centers, reg, solver, keep_features=False):
         """The state before any row: ``R = reg I``, ``Q = 0`` in every component.
 
         Each component starts in the form its solver starts from; "auto" starts
         with both R and K (free here), so that its first call pays no conversion.
+        With ``keep_features`` the feature statistics start at zero.
         """
         form = "both" if solver == "auto" else solver
         n_features = centers.shape[1]
@@ -168,9 +179,15 @@ class AnalyticState:
         )
         learned = np.zeros(len(classes), dtype=bool)
         class_mass = xp.zeros((centers.shape[0], len(classes)), dtype=xp.float64, device=where)
+        features = {}
+        if keep_features:
+            features = {
+                "feature_gram": xp.zeros((n_features, n_features), dtype=xp.float64, device=where),
+                "feature_class_sums": xp.zeros((n_features, len(classes)), dtype=xp.float64, device=where),
+            }
         return cls(
             classes, learned, components, class_mass, projection, centers, n_calls=0,
-            reg=float(reg), call_records=(),
+            reg=float(reg), call_records=(), **features,
         )
 
     @property
@@ -212,6 +229,56 @@ class AnalyticState:
             components = tuple(s.replaced(weights=w) for s, w in zip(components, solved))
         components = tuple(_rls.reindex_classes(s, positions, len(classes)) for s in components)
         return components, class_mass, learned
+
+    def widened_features(self, classes):
+        """``(feature_gram, feature_class_sums)`` over the wider sorted ``classes``, or None."""
+        if self.feature_gram is None:
+            return None
+        positions = np.searchsorted(classes, self.classes)
+        xp = namespace(self.feature_class_sums)
+        return self.feature_gram, place_columns(self.feature_class_sums, positions, len(classes), xp)
+
+    def feature_statistics(self, gram_factor=None):
+        """The student rows' ``(G, S, n)`` over the learned classes (cached).
+
+        ``G = sum w z z^T`` (d x d), the class sums ``S`` (d x C_learned) and the
+        class weights ``n`` (C_learned,). Kept ones if the state has them; else, with
+        ``gram_factor`` the constant ``eta`` of every call (one-hot targets without
+        ``eta_gmm``), read from the components: ``S = sum_k Q_k`` and ``G = sum_k
+        (R_k - reg I) / eta`` (R from K by one inversion when only K is stored).
+        Returns None when neither is possible.
+        """
+        key = _cache_key("feature_statistics", gram_factor)
+        if key not in self.solved:
+            learned = self.learned_mask
+            xp = namespace(self.class_mass)
+            counts = self.class_counts
+            if self.feature_gram is not None:
+                gram, class_sums = self.feature_gram, self.feature_class_sums
+            elif gram_factor is not None:
+                gram = sum(_rls.precision_of(s) for s in self.components)
+                gram = add_to_diagonal(gram - 0.0, -self.reg * len(self.components), xp) / gram_factor
+                class_sums = sum(s.cross for s in self.components)
+            else:
+                return None
+            self.solved[key] = (
+                (gram + gram.T) / 2,
+                _learned_columns(class_sums, learned),
+                counts[learned] if xp is np else _learned_columns(counts[None, :], learned)[0],
+            )
+        return self.solved[key]
+
+    def feature_model(self, reg, gram_factor=None):
+        """The :class:`~._scores.FeatureModel` of :meth:`feature_statistics` at ``reg`` (cached), or None."""
+        key = _cache_key(f"feature_model/{gram_factor!r}", reg)
+        if key not in self.solved:
+            statistics = self.feature_statistics(gram_factor)
+            if statistics is None:
+                return None
+            model = _scores.FeatureModel.from_statistics(*statistics, reg)
+            # Cached as a tuple of arrays: skops saves the cache and knows no FeatureModel.
+            self.solved[key] = tuple(getattr(model, f.name) for f in fields(model))
+        return _scores.FeatureModel(*self.solved[key])
 
     def with_reg(self, reg):
         """This state with ``reg * I`` in place of ``self.reg * I`` in every R.
@@ -349,6 +416,10 @@ def _column_norms(matrix, xp):
     return xp.linalg.vector_norm(matrix, axis=0)
 
 
+def _learned_columns(array, learned_mask):
+    return _scores.learned_columns(array, learned_mask)
+
+
 def _cache_key(name, reg):
     # String keys: skops serializes dict keys as JSON.
     return f"{name}@reg={reg!r}"
@@ -379,4 +450,13 @@ def merged(first, second, classes, reg, solver):
             np.concatenate([first.call_etas, second.call_etas]),
             np.vstack([first.call_fingerprints, second.call_fingerprints]),
         ),
+        **_merged_features(first, second, classes),
     )
+
+
+def _merged_features(first, second, classes):
+    """The feature statistics of both, if both keep them (the same parameters do)."""
+    mine, theirs = first.widened_features(classes), second.widened_features(classes)
+    if mine is None or theirs is None:
+        return {}
+    return {"feature_gram": mine[0] + theirs[0], "feature_class_sums": mine[1] + theirs[1]}

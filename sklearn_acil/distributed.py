@@ -55,6 +55,7 @@ from ._call_statistics import (
     call_targets,
     check_labels_learned,
     component_rows,
+    keeps_feature_statistics,
     logit_moments,
     remove,
     student_rows,
@@ -328,7 +329,9 @@ def _update(est, X, y, classes, sample_weight, reset, split_every, unlearn=False
     if reset:
         if est.partition is None:
             centers = (sums.row_sum / sums.weight)[np.newaxis, :]
-        previous = AnalyticState.initial(classes_, projection, centers, est.reg, est.solver)
+        previous = AnalyticState.initial(
+            classes_, projection, centers, est.reg, est.solver, keeps_feature_statistics(est)
+        )
     if unlearn:
         est._snapshot = remove(previous, model, sums, est.solver)
     else:

@@ -78,10 +78,15 @@ def open_set_score(estimator, X, kind):
 def _with_unknown(predictions, accepted, unknown_label):
     """``predictions`` where accepted, ``unknown_label`` elsewhere, in a dtype holding both."""
     predictions = np.asarray(predictions)
-    try:
-        dtype = np.result_type(predictions.dtype, np.asarray(unknown_label).dtype)
-    except TypeError:  # numpy has no common dtype of strings and numbers
+    unknown_dtype = np.asarray(unknown_label).dtype
+    # numpy would promote -1 and string labels to the string "-1": keep each as it is.
+    if (predictions.dtype.kind in "US") != (unknown_dtype.kind in "US"):
         dtype = object
+    else:
+        try:
+            dtype = np.result_type(predictions.dtype, unknown_dtype)
+        except TypeError:
+            dtype = object
     answers = predictions.astype(dtype, copy=True)
     answers[~accepted] = unknown_label
     return answers

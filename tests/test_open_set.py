@@ -209,3 +209,21 @@ def test_param_validation():
 )
 def test_sklearn_compatible(estimator, check):
     check(estimator)
+
+
+def _guide_blocks():
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "docs" / "user_guide" / "open_set.md").read_text(encoding="utf-8")
+    return re.findall(r"```python\n(.*?)```", text, flags=re.S)
+
+
+@pytest.mark.parametrize("index", range(2))
+def test_each_user_guide_example_runs_alone(index, capsys):
+    blocks = _guide_blocks()
+    assert len(blocks) == 2
+    exec(compile(blocks[index], f"open_set.md block {index + 1}", "exec"), {"__name__": "__main__"})
+    out = capsys.readouterr().out
+    if index == 0:
+        assert "answered 'unknown': 1.0" in out

@@ -10,10 +10,10 @@ method's open-set scores, higher meaning "a place I know":
   ``AnalyticClassifier.score_samples``;
 * the recommended analytic configuration (``sklearn_acil.make_place_recognizer``)
   when this installation has it;
-* kNN retrieval over every training frame stored so far (``baselines.KNNRetrieval``
-  when it exists, else sklearn's brute-force ``NearestNeighbors`` on L2-normalized
-  descriptors), scored by the cosine similarity to the nearest stored frame (the
-  VPR practice).
+* kNN retrieval over every training frame stored so far (``baselines.KNNRetrieval``,
+  top-1, cosine on the 1024-d descriptors, sklearn's brute-force search), scored by
+  its ``score_samples``: the cosine similarity to the nearest stored frame (the VPR
+  practice).
 
 Each under two test-time alignments: ``none`` and ``session`` (a
 ``SessionAligner(mode="session")`` fitted on the training stream, as Table III
@@ -36,6 +36,7 @@ Writes ``table5.csv`` (every number, tidy), ``table5.md``, ``table5.png`` and
 
 import argparse
 import copy
+import inspect
 import json
 import logging
 import sys
@@ -50,7 +51,7 @@ from ._threads import limited_threads
 from .protocol import stream_from_bunch
 from .registry import PROPOSED_ROW, REFERENCE_ROW, BuildContext
 
-__all__ = ["CHECKPOINTS", "ALIGNMENTS", "NearestFrame", "evaluate", "main", "open_set_table"]
+__all__ = ["CHECKPOINTS", "ALIGNMENTS", "evaluate", "learners", "main", "open_set_table"]
 
 logger = logging.getLogger(__name__)
 
@@ -63,47 +64,6 @@ RECOGNIZER_ROW = "analytic-vpr"
 #: The kind name of a retrieval method's own score.
 NEAREST_FRAME = "nearest-frame cosine"
 TPR_LEVEL = 0.95
-
-
-class NearestFrame:
-    """kNN retrieval over every stored frame, top-1, by cosine on L2-normalized rows.
-
-    The stand-in for ``baselines.KNNRetrieval`` where that is not installed:
-    ``partial_fit`` stores the rows, ``answers(X)`` gives the label of each
-    query's nearest stored frame and the cosine similarity to it
-    (``sklearn.neighbors.NearestNeighbors``, brute force).
-    """
-
-    def __init__(self):
-        self.rows, self.labels = [], []
-
-    def partial_fit(self, X, y, classes=None):
-        norms = np.linalg.norm(X, axis=1, keepdims=True)
-        self.rows.append(X / np.where(norms == 0, 1.0, norms))
-        self.labels.append(np.asarray(y))
-        self._index = None
-        return self
-
-    def answers(self, X):
-        from sklearn.neighbors import NearestNeighbors
-
-        if self._index is None:
-            self._stored_labels = np.concatenate(self.labels)
-            self._index = NearestNeighbors(n_neighbors=1, algorithm="brute").fit(np.vstack(self.rows))
-        norms = np.linalg.norm(X, axis=1, keepdims=True)
-        distance, index = self._index.kneighbors(X / np.where(norms == 0, 1.0, norms))
-        # Unit rows: squared Euclidean distance = 2 - 2 cos.
-        return self._stored_labels[index[:, 0]], 1.0 - distance[:, 0] ** 2 / 2.0
-
-
-def _retrieval():
-    """``baselines.KNNRetrieval`` if this installation has it, else :class:`NearestFrame`."""
-    try:
-        import baselines
-
-        return baselines.KNNRetrieval(), "baselines.KNNRetrieval"
-    except (ImportError, AttributeError):
-        return NearestFrame(), "sklearn NearestNeighbors (brute, cosine)"
 
 
 def _analytic_kinds():
@@ -133,23 +93,28 @@ def learners(context):
         ),
     }
     if hasattr(sklearn_acil, "make_place_recognizer"):
-        methods[RECOGNIZER_ROW] = (
-            sklearn_acil.make_place_recognizer(random_state=context.random_state),
-            kinds,
-            "sklearn_acil.make_place_recognizer()",
-        )
-    retrieval, description = _retrieval()
-    methods[RETRIEVAL_ROW] = (retrieval, (NEAREST_FRAME,), description)
+        methods[RECOGNIZER_ROW] = (_recognizer(sklearn_acil.make_place_recognizer, context), kinds,
+                                   "sklearn_acil.make_place_recognizer(), feature statistics kept")
+    import baselines
+
+    methods[RETRIEVAL_ROW] = (baselines.KNNRetrieval(), (NEAREST_FRAME,), "baselines.KNNRetrieval(), 1024-d descriptors")
     return methods
+
+
+def _recognizer(make, context):
+    """The recommended configuration, seeded, keeping the statistics of the feature-space kinds."""
+    params = {"random_state": context.random_state} if "random_state" in inspect.signature(make).parameters else {}
+    recognizer = make(**params)
+    final = recognizer.steps[-1][1] if hasattr(recognizer, "steps") else recognizer
+    if "keep_feature_statistics" in final.get_params():
+        final.set_params(keep_feature_statistics=True)
+    return recognizer
 
 
 def _answers(estimator, X, kinds):
     """Top-1 answers and ``{kind: scores}`` of a fitted learner on one session."""
     from sklearn_acil._open_set import open_set_score
 
-    if hasattr(estimator, "answers"):
-        predictions, similarity = estimator.answers(X)
-        return predictions, {NEAREST_FRAME: similarity}
     predictions = np.asarray(estimator.predict(X))
     scores = {}
     for kind in kinds:

@@ -11,6 +11,7 @@ projection needs its own names added (``skops.io.get_untrusted_types`` lists the
 """
 
 from ._alignment import AnalyticDomainAdapter, MomentAligner
+from ._open_set import OpenSetClassifier
 from ._analytic import (
     ACILClassifier,
     AnalyticClassifier,
@@ -42,6 +43,7 @@ _TRUSTED_CLASSES = (
     SessionAligner,
     SpatialQuantizer,
     IncrementalPipeline,
+    OpenSetClassifier,
     AnalyticState,
     RLSState,
 )
@@ -56,8 +58,8 @@ def trusted_types():
     They are exactly the package's own types that ``skops.io.get_untrusted_types``
     reports for its numpy estimators (the analytic classifiers and their state
     records ``AnalyticState`` and ``RLSState``, the teacher, the alignment
-    transformers (training- and test-time), the spatial quantizer and the
-    incremental pipeline). Trusting them means trusting the file to hold this
+    transformers (training- and test-time), the spatial quantizer, the
+    incremental pipeline and the open-set classifier). Trusting them means trusting the file to hold this
     package's estimators; review ``get_untrusted_types`` of a file from elsewhere
     before loading it.
 

@@ -17,6 +17,7 @@ from sklearn_acil import (
     GMMACILClassifier,
     HACILClassifier,
     MomentAligner,
+    OpenSetClassifier,
     SessionAligner,
     SLAMClassifier,
     TaskSpecialistTeacher,
@@ -107,6 +108,11 @@ NUMPY_CASES = {
     "IncrementalPipeline": _classifier_case(
         lambda: make_incremental_pipeline(
             AnalyticDomainAdapter(), Normalizer(), SLAMClassifier(random_state=0)
+        )
+    ),
+    "OpenSetClassifier": _classifier_case(
+        lambda: OpenSetClassifier(
+            SLAMClassifier(random_state=0, keep_feature_statistics=True), kind="cosine", threshold=0.5
         )
     ),
 }

@@ -18,7 +18,10 @@ chunked call gives exactly the sums of the whole call (to rounding):
    from the teacher), the responsibilities of the frozen partition, and each
    component's weighted rows ``sqrt(w gamma_k) Z`` and targets ``sqrt(w gamma_k) Y``.
    Their :meth:`ComponentRows.sums`, ``Z^T diag(w gamma_k) Z`` and
-   ``Z^T diag(w gamma_k) Y`` (Eq. 15), add over chunks.
+   ``Z^T diag(w gamma_k) Y`` (Eq. 15), add over chunks; so do the
+   :class:`FeatureSums` of the student rows (their Gram matrix and class sums),
+   which a state keeps for the open-set scores when R and Q do not already hold
+   them.
 
 :func:`absorb` then takes the call into the state: the label set widened, the call's
 classes marked learned, the call's ``eta`` (Eq. 12-14), each component updated. In

@@ -227,3 +227,17 @@ def test_each_user_guide_example_runs_alone(index, capsys):
     out = capsys.readouterr().out
     if index == 0:
         assert "answered 'unknown': 1.0" in out
+
+
+def test_the_knn_retrieval_baseline_with_its_nearest_frame_similarity():
+    from baselines import KNNRetrieval
+
+    calls, (X_val, y_val), (X, y) = _toy_stream()
+    clf = OpenSetClassifier(KNNRetrieval(), kind=None)
+    for X_call, y_call in calls:
+        clf.partial_fit(X_call, y_call, classes=np.arange(6))
+    np.testing.assert_allclose(clf.score_samples(X), clf.estimator_.score_samples(X))
+    clf.tune_threshold(X_val, y_val, target_precision=1.0)
+    answers = clf.predict(X)
+    np.testing.assert_array_equal(answers[y >= 4], -1)
+    assert np.mean(answers[y < 4] == y[y < 4]) >= 0.95

@@ -236,26 +236,33 @@ def best_against_retrieval(frame, alignment="session"):
 
 
 def plot(frame, path):
-    """Pooled AUROC against the checkpoint, one panel per alignment, a line per method and kind."""
+    """Pooled AUROC against the checkpoint, one panel per alignment: a colour per kind,
+    a line style per method (the feature-space kinds of ACIL and SLAM coincide)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
     pooled = frame[frame["session"] == "pooled"]
+    kinds = list(dict.fromkeys(pooled["kind"]))
+    colours = {kind: plt.get_cmap("tab10")(i % 10) for i, kind in enumerate(kinds)}
+    colours[NEAREST_FRAME] = "black"
+    methods = list(dict.fromkeys(pooled["method"]))
+    styles = dict(zip(methods, ["--", "-", "-.", ":"]))
     fig, axes = plt.subplots(1, len(ALIGNMENTS), figsize=(6.4 * len(ALIGNMENTS), 4.2), sharey=True, squeeze=False)
-    styles = {REFERENCE_ROW: "--", PROPOSED_ROW: "-", RECOGNIZER_ROW: "-.", RETRIEVAL_ROW: ":"}
     for ax, alignment in zip(axes[0], ALIGNMENTS):
         part = pooled[pooled["alignment"] == alignment]
         for (method, kind), rows in part.groupby(["method", "kind"], sort=False):
-            ax.plot(rows["task"], rows["auroc"], marker="o", markersize=3, linestyle=styles.get(method, "-"),
-                    color="black" if method == RETRIEVAL_ROW else None, label=f"{method.split(' (')[0]}: {kind}")
+            ax.plot(rows["task"], rows["auroc"], marker="o", markersize=3, linestyle=styles[method], color=colours[kind])
         ax.axhline(0.9, color="grey", linewidth=0.8, linestyle=":")
         ax.set_title(f"test-time alignment: {alignment}", fontsize=9)
         ax.set_xlabel("after task")
-        ax.set_xticks(list(CHECKPOINTS))
+        ax.set_xticks(sorted(set(pooled["task"])))
     axes[0][0].set_ylabel("pooled AUROC, learned vs unvisited places")
-    axes[0][-1].legend(fontsize=6, ncol=2, loc="lower right")
+    handles = [Line2D([], [], color=colours[k], label=k) for k in kinds]
+    handles += [Line2D([], [], color="grey", linestyle=styles[m], label=m) for m in methods]
+    axes[0][-1].legend(handles=handles, fontsize=6, ncol=2, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -178,6 +178,9 @@ def test_statistics_in_the_one_hot_state_equal_the_batch_ones():
     _check_statistics(_stream(ACILClassifier(solver="cholesky"), calls), *_all_rows(calls))
     # H-infinity scales the Gram term by a constant eta: divided out.
     _check_statistics(_stream(ACILClassifier(solver="cholesky", hinf_gamma=3.0), calls), *_all_rows(calls))
+    # Experts without eta_gmm: their Q and Gram parts add up to the rows' sums.
+    mixture = AnalyticClassifier(solver="cholesky", n_components=3, random_state=0)
+    _check_statistics(_stream(mixture, calls), *_all_rows(calls))
     # The Woodbury form stores only K: R comes from one inversion (rounding ~ cond(R) eps).
     _check_statistics(_stream(ACILClassifier(solver="woodbury"), calls), *_all_rows(calls), rtol=1e-9)
 

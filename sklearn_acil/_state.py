@@ -263,8 +263,8 @@ class AnalyticState:
                 return None
             self.solved[key] = (
                 (gram + gram.T) / 2,
-                _learned_columns(class_sums, learned),
-                counts[learned] if xp is np else _learned_columns(counts[None, :], learned)[0],
+                _scores.learned_columns(class_sums, learned),
+                counts[learned] if xp is np else _scores.learned_columns(counts[None, :], learned)[0],
             )
         return self.solved[key]
 
@@ -414,10 +414,6 @@ def _column_norms(matrix, xp):
     if xp is np:
         return np.sqrt(np.einsum("ij,ij->j", matrix, matrix))
     return xp.linalg.vector_norm(matrix, axis=0)
-
-
-def _learned_columns(array, learned_mask):
-    return _scores.learned_columns(array, learned_mask)
 
 
 def _cache_key(name, reg):

@@ -16,8 +16,10 @@ from ._analytic import (
 )
 from ._neural_adapter import DisentangledDomainAdapter
 from ._pipeline import IncrementalPipeline, make_incremental_pipeline
+from ._place_recognizer import make_place_recognizer
 from ._session import SessionAligner
 from ._spatial import SpatialQuantizer
+from ._subclass import HashedSubclassClassifier, center_rows
 from ._teacher import TaskSpecialistTeacher
 
 __version__ = "0.1.0"
@@ -29,6 +31,7 @@ __all__ = [
     "DisentangledDomainAdapter",
     "GMMACILClassifier",
     "HACILClassifier",
+    "HashedSubclassClassifier",
     "IncrementalPipeline",
     "MomentAligner",
     "SLAMClassifier",
@@ -37,6 +40,8 @@ __all__ = [
     "TaskSpecialistTeacher",
     "UACILClassifier",
     "VARIANT_NAMES",
+    "center_rows",
     "make_incremental_pipeline",
+    "make_place_recognizer",
     "make_variant",
 ]

@@ -23,6 +23,7 @@ from ._pipeline import IncrementalPipeline
 from ._rls import RLSState
 from ._session import SessionAligner
 from ._spatial import SpatialQuantizer
+from ._subclass import HashedSubclassClassifier, center_rows
 from ._state import AnalyticState
 from ._teacher import TaskSpecialistTeacher
 
@@ -36,6 +37,7 @@ _TRUSTED_CLASSES = (
     GMMACILClassifier,
     HACILClassifier,
     SLAMClassifier,
+    HashedSubclassClassifier,
     TaskSpecialistTeacher,
     MomentAligner,
     AnalyticDomainAdapter,
@@ -46,7 +48,12 @@ _TRUSTED_CLASSES = (
     RLSState,
 )
 
-TRUSTED_TYPES = tuple(sorted(f"{cls.__module__}.{cls.__qualname__}" for cls in _TRUSTED_CLASSES))
+# Functions a step may hold (make_place_recognizer's FunctionTransformer).
+_TRUSTED_FUNCTIONS = (center_rows,)
+
+TRUSTED_TYPES = tuple(
+    sorted(f"{obj.__module__}.{obj.__qualname__}" for obj in _TRUSTED_CLASSES + _TRUSTED_FUNCTIONS)
+)
 """Names of the package's types that a skops file of its estimators may hold."""
 
 
@@ -56,8 +63,9 @@ def trusted_types():
     They are exactly the package's own types that ``skops.io.get_untrusted_types``
     reports for its numpy estimators (the analytic classifiers and their state
     records ``AnalyticState`` and ``RLSState``, the teacher, the alignment
-    transformers (training- and test-time), the spatial quantizer and the
-    incremental pipeline). Trusting them means trusting the file to hold this
+    transformers (training- and test-time), the spatial quantizer, the
+    incremental pipeline, and :func:`~sklearn_acil.center_rows`, the function
+    of the place recognizer's ``FunctionTransformer``). Trusting them means trusting the file to hold this
     package's estimators; review ``get_untrusted_types`` of a file from elsewhere
     before loading it.
 

@@ -29,6 +29,7 @@ from sklearn_acil import (
     DisentangledDomainAdapter,
     GMMACILClassifier,
     HACILClassifier,
+    HashedSubclassClassifier,
     MomentAligner,
     SLAMClassifier,
     SessionAligner,
@@ -36,6 +37,7 @@ from sklearn_acil import (
     TaskSpecialistTeacher,
     UACILClassifier,
     make_incremental_pipeline,
+    make_place_recognizer,
 )
 
 from _check_instances import (
@@ -81,10 +83,23 @@ CORE_ESTIMATORS = [
     HACILClassifier(),
     SLAMClassifier(random_state=0),
     TaskSpecialistTeacher(),
+    HashedSubclassClassifier(random_state=0),
+    HashedSubclassClassifier(n_codes=1, relative_reg=0.5),
 ]
 
 
+SUBCLASS_TRAIN_REASON = (
+    "the check's 3 blobs have 2 features: L2-normalized, a row is an angle, and the hash "
+    "cuts each blob into angular sectors scored by their own (few-row) sub-class columns, "
+    "which reaches 0.66 (n_codes=8) to 0.71 (64) against the 0.83 asked (n_codes=1, one "
+    "column per class: 0.91; in make_place_recognizer, center_rows also leaves 2 features "
+    "one degree of freedom); the sub-classes are meant for descriptors of hundreds of features"
+)
+
+
 def _core_expected_failures(estimator):
+    if isinstance(estimator, HashedSubclassClassifier) and estimator.n_codes > 1:
+        return {"check_classifiers_train": SUBCLASS_TRAIN_REASON}
     if getattr(estimator, "compute_dtype", "float64") == "float32":
         return {
             "check_sample_weight_equivalence_on_dense_data": (
@@ -233,6 +248,7 @@ PIPELINE_XFAIL = {
         ),
         make_incremental_pipeline(MomentAligner(), StandardScaler()),
         make_incremental_pipeline(SessionAligner(), SGDClassifier(random_state=0)),
+        make_place_recognizer(n_codes=8),
     ],
     expected_failed_checks=lambda est: (
         {
@@ -240,6 +256,7 @@ PIPELINE_XFAIL = {
             "check_methods_subset_invariance": est[0]._expected_failed_checks()[
                 "check_methods_subset_invariance"
             ],
+            **_core_expected_failures(est[-1]),
         }
         if isinstance(est[0], SessionAligner)
         else PIPELINE_XFAIL

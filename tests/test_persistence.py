@@ -22,6 +22,7 @@ from sklearn_acil import (
     TaskSpecialistTeacher,
     UACILClassifier,
     make_incremental_pipeline,
+    make_place_recognizer,
 )
 from sklearn_acil._spatial import SpatialQuantizer
 from sklearn_acil.persistence import TRUSTED_TYPES, trusted_types
@@ -109,6 +110,7 @@ NUMPY_CASES = {
             AnalyticDomainAdapter(), Normalizer(), SLAMClassifier(random_state=0)
         )
     ),
+    "make_place_recognizer": _classifier_case(lambda: make_place_recognizer(n_codes=4)),
 }
 
 

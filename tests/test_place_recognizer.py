@@ -1,0 +1,134 @@
+"""make_place_recognizer: exact streaming, a label-free hyper-parameter rule, pickling mid-stream."""
+
+import pickle
+
+import numpy as np
+import pytest
+
+from sklearn_acil import (
+    HashedSubclassClassifier,
+    IncrementalPipeline,
+    SessionAligner,
+    make_place_recognizer,
+)
+from sklearn_acil.datasets import make_lifelong_vpr
+
+
+@pytest.fixture(scope="module")
+def stream():
+    """The small lifelong-VPR stream: training rows, their tasks, and the test sessions."""
+    bunch = make_lifelong_vpr("small", random_state=0)
+    frame = bunch.frame
+    train = ((frame["session"] == bunch.train_session) & (frame["split"] == "train")).to_numpy()
+    X, y = np.asarray(bunch.data, dtype=np.float64), np.asarray(bunch.target)
+    tests = {
+        name: (X[mask], y[mask])
+        for name in bunch.test_sessions
+        if (mask := ((frame["session"] == name) & (frame["split"] == "test")).to_numpy()).any()
+    }
+    return X[train], y[train], [np.asarray(t) for t in bunch.task_classes], tests
+
+
+def _learn(recognizer, X, y, tasks, classes):
+    for task in tasks:
+        rows = np.isin(y, task)
+        recognizer.partial_fit(X[rows], y[rows], classes=classes)
+    return recognizer
+
+
+def test_first_step_is_the_session_aligner():
+    recognizer = make_place_recognizer()
+    assert isinstance(recognizer, IncrementalPipeline)
+    assert isinstance(recognizer[0], SessionAligner)
+    assert isinstance(recognizer[-1], HashedSubclassClassifier)
+
+
+def test_streamed_over_uneven_calls_equals_one_call(stream):
+    X, y, _, tests = stream
+    classes = np.unique(y)
+    order = np.random.default_rng(0).permutation(len(y))
+    bounds = [0, 1, 7, 130, 131, 600, len(y)]
+    streamed = make_place_recognizer()
+    for start, stop in zip(bounds[:-1], bounds[1:]):
+        rows = order[start:stop]
+        streamed.partial_fit(X[rows], y[rows], classes=classes)
+    joint = make_place_recognizer().partial_fit(X, y, classes=classes)
+    assert streamed[-1].reg_ == pytest.approx(joint[-1].reg_, rel=1e-15)
+    for X_test, _ in tests.values():
+        # Aligned (the whole pipeline) and without alignment (the aligner bypassed).
+        np.testing.assert_allclose(
+            streamed.decision_function(X_test), joint.decision_function(X_test), rtol=0, atol=1e-9
+        )
+        np.testing.assert_allclose(
+            streamed[1:].decision_function(X_test),
+            joint[1:].decision_function(X_test),
+            rtol=0,
+            atol=1e-9,
+        )
+
+
+def _fitted_parameters(recognizer):
+    """Everything the hyper-parameter rule sets, as plain values."""
+    classifier = recognizer[-1]
+    return {
+        "params": recognizer.get_params(deep=True).__repr__(),
+        "reg": classifier.reg_,
+        "directions": classifier.directions_.copy(),
+        "reference_mean": recognizer[0].mean_.copy(),
+        "reference_var": recognizer[0].var_.copy(),
+    }
+
+
+def _protocol(X, y, tasks, tests):
+    """Learn the stream, then predict each test session (labels passed, as a benchmark holds them)."""
+    classes = np.unique(y)
+    recognizer = _learn(make_place_recognizer(), X, y, tasks, classes)
+    predictions = {name: recognizer.predict(X_test) for name, (X_test, _) in tests.items()}
+    return _fitted_parameters(recognizer), predictions
+
+
+def test_rule_is_deterministic_and_reads_no_test_label(stream):
+    X, y, tasks, tests = stream
+    rng = np.random.default_rng(1)
+    poisoned = {name: (X_test, rng.permutation(y_test) + 1000) for name, (X_test, y_test) in tests.items()}
+    first, predictions = _protocol(X, y, tasks, tests)
+    again, predictions_again = _protocol(X, y, tasks, poisoned)
+    assert first["params"] == again["params"]
+    assert first["reg"] == again["reg"]
+    for key in ("directions", "reference_mean", "reference_var"):
+        np.testing.assert_array_equal(first[key], again[key])
+    for name in tests:
+        np.testing.assert_array_equal(predictions[name], predictions_again[name])
+    # The rule reads the training rows only: reg is relative_reg times rows / features.
+    assert first["reg"] == pytest.approx(16.0 * len(y) / X.shape[1], rel=1e-15)
+
+
+def test_pickled_mid_stream_goes_on_as_the_original(stream):
+    X, y, tasks, tests = stream
+    classes = np.unique(y)
+    original = _learn(make_place_recognizer(), X, y, tasks[:2], classes)
+    restored = pickle.loads(pickle.dumps(original))
+    _learn(original, X, y, tasks[2:], classes)
+    _learn(restored, X, y, tasks[2:], classes)
+    X_test = next(iter(tests.values()))[0]
+    np.testing.assert_array_equal(original.decision_function(X_test), restored.decision_function(X_test))
+
+
+def test_recognizes_test_sessions_far_above_chance(stream):
+    X, y, tasks, tests = stream
+    recognizer = _learn(make_place_recognizer(), X, y, tasks, np.unique(y))
+    aligned = np.mean([np.mean(recognizer.predict(Xt) == yt) for Xt, yt in tests.values()])
+    bypassed = np.mean([np.mean(recognizer[1:].predict(Xt) == yt) for Xt, yt in tests.values()])
+    chance = 1 / len(np.unique(y))
+    assert aligned > 5 * chance and bypassed > 5 * chance
+
+
+def test_loads_with_skops_and_the_trusted_list(stream):
+    sio = pytest.importorskip("skops.io")
+    from sklearn_acil.persistence import trusted_types
+
+    X, y, tasks, tests = stream
+    recognizer = _learn(make_place_recognizer(), X, y, tasks[:2], np.unique(y))
+    loaded = sio.loads(sio.dumps(recognizer), trusted=trusted_types())
+    X_test = next(iter(tests.values()))[0]
+    np.testing.assert_array_equal(loaded.decision_function(X_test), recognizer.decision_function(X_test))

@@ -24,6 +24,7 @@ from ._pipeline import IncrementalPipeline
 from ._rls import RLSState
 from ._session import SessionAligner
 from ._spatial import SpatialQuantizer
+from ._subclass import HashedSubclassClassifier, center_rows
 from ._state import AnalyticState
 from ._teacher import TaskSpecialistTeacher
 
@@ -37,6 +38,7 @@ _TRUSTED_CLASSES = (
     GMMACILClassifier,
     HACILClassifier,
     SLAMClassifier,
+    HashedSubclassClassifier,
     TaskSpecialistTeacher,
     MomentAligner,
     AnalyticDomainAdapter,
@@ -48,7 +50,12 @@ _TRUSTED_CLASSES = (
     RLSState,
 )
 
-TRUSTED_TYPES = tuple(sorted(f"{cls.__module__}.{cls.__qualname__}" for cls in _TRUSTED_CLASSES))
+# Functions a step may hold (make_place_recognizer's FunctionTransformer).
+_TRUSTED_FUNCTIONS = (center_rows,)
+
+TRUSTED_TYPES = tuple(
+    sorted(f"{obj.__module__}.{obj.__qualname__}" for obj in _TRUSTED_CLASSES + _TRUSTED_FUNCTIONS)
+)
 """Names of the package's types that a skops file of its estimators may hold."""
 
 
@@ -59,7 +66,9 @@ def trusted_types():
     reports for its numpy estimators (the analytic classifiers and their state
     records ``AnalyticState`` and ``RLSState``, the teacher, the alignment
     transformers (training- and test-time), the spatial quantizer, the
-    incremental pipeline and the open-set classifier). Trusting them means trusting the file to hold this
+    incremental pipeline, the open-set classifier, and
+    :func:`~sklearn_acil.center_rows`, the function of the place recognizer's
+    ``FunctionTransformer``). Trusting them means trusting the file to hold this
     package's estimators; review ``get_untrusted_types`` of a file from elsewhere
     before loading it.
 

@@ -23,6 +23,7 @@ from sklearn_acil import (
     TaskSpecialistTeacher,
     UACILClassifier,
     make_incremental_pipeline,
+    make_place_recognizer,
 )
 from sklearn_acil._spatial import SpatialQuantizer
 from sklearn_acil.persistence import TRUSTED_TYPES, trusted_types
@@ -115,6 +116,7 @@ NUMPY_CASES = {
             SLAMClassifier(random_state=0, keep_feature_statistics=True), kind="cosine", threshold=0.5
         )
     ),
+    "make_place_recognizer": _classifier_case(lambda: make_place_recognizer(n_codes=4)),
 }
 
 

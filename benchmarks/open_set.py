@@ -93,8 +93,12 @@ def learners(context):
         ),
     }
     if hasattr(sklearn_acil, "make_place_recognizer"):
-        methods[RECOGNIZER_ROW] = (_recognizer(sklearn_acil.make_place_recognizer, context), kinds,
-                                   "sklearn_acil.make_place_recognizer(), feature statistics kept")
+        recognizer = _recognizer(sklearn_acil.make_place_recognizer, context)
+        methods[RECOGNIZER_ROW] = (
+            recognizer, _kinds_of(recognizer),
+            "sklearn_acil.make_place_recognizer(); its own SessionAligner bypassed, the benchmark's "
+            "alignment applied as to the others",
+        )
     import baselines
 
     methods[RETRIEVAL_ROW] = (baselines.KNNRetrieval(), (NEAREST_FRAME,), "baselines.KNNRetrieval(), 1024-d descriptors")
@@ -111,10 +115,24 @@ def _recognizer(make, context):
     return recognizer
 
 
+def _kinds_of(recognizer):
+    """The kinds a pipeline's final step gives: all of ``score_samples``, else the logit kinds."""
+    from sklearn_acil._open_set import _accepts_kind
+
+    final = recognizer.steps[-1][1] if hasattr(recognizer, "steps") else recognizer
+    if _accepts_kind(getattr(final, "score_samples", None)):
+        return _analytic_kinds()
+    return ("max-softmax", "max-logit", "energy")
+
+
 def _answers(estimator, X, kinds):
     """Top-1 answers and ``{kind: scores}`` of a fitted learner on one session."""
     from sklearn_acil._open_set import open_set_score
 
+    if hasattr(estimator, "steps") and type(estimator.steps[0][1]).__name__ == "SessionAligner":
+        # A learner with its own test-time aligner: bypassed, as every learner here
+        # gets the benchmark's alignment (none, or the session's).
+        estimator = estimator[1:]
     predictions = np.asarray(estimator.predict(X))
     scores = {}
     for kind in kinds:

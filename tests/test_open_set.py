@@ -241,3 +241,18 @@ def test_the_knn_retrieval_baseline_with_its_nearest_frame_similarity():
     answers = clf.predict(X)
     np.testing.assert_array_equal(answers[y >= 4], -1)
     assert np.mean(answers[y < 4] == y[y < 4]) >= 0.95
+
+
+def test_the_recommended_place_recognizer_with_its_logits():
+    from sklearn_acil import make_place_recognizer
+
+    calls, (X_val, y_val), (X, y) = _toy_stream()
+    clf = OpenSetClassifier(make_place_recognizer(n_codes=4), kind="max-logit")
+    for X_call, y_call in calls:
+        clf.partial_fit(X_call, y_call, classes=np.arange(6))
+    logits = clf.decision_function(X)
+    np.testing.assert_allclose(clf.score_samples(X), logits[:, clf.estimator_[-1].learned_mask_].max(axis=1))
+    clf.tune_threshold(X_val, y_val, target_precision=1.0)
+    answers = clf.predict(X)
+    accepted = answers != -1
+    assert np.all(answers[accepted] == y[accepted])

@@ -26,6 +26,9 @@ def test_every_method_kind_alignment_and_session_is_reported(table):
         "max-softmax", "max-logit", "energy", "variance", "mahalanobis", "relative-mahalanobis", "cosine",
     }
     assert list(kinds[open_set.RETRIEVAL_ROW]) == [open_set.NEAREST_FRAME]
+    # The recommended configuration (an IncrementalPipeline whose final step has no
+    # score_samples) gives the kinds of its probabilities and logits.
+    assert set(kinds[open_set.RECOGNIZER_ROW]) == {"max-softmax", "max-logit", "energy"}
     assert set(frame["alignment"]) == set(open_set.ALIGNMENTS)
     assert set(frame["task"]) == {1}
     assert set(frame["session"]) == {"pooled", *stream.sessions}
@@ -65,4 +68,4 @@ def test_reports_are_written(table, tmp_path):
     payload = json.loads(paths["json"].read_text())
     assert payload["table"] == "V" and len(payload["records"]) == len(frame)
     comparison = open_set.best_against_retrieval(frame)
-    assert set(comparison["method"]) == {REFERENCE_ROW, PROPOSED_ROW}
+    assert set(comparison["method"]) == {REFERENCE_ROW, PROPOSED_ROW, open_set.RECOGNIZER_ROW}

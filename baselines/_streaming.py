@@ -4,7 +4,7 @@
 of this package needs, so that each method's module holds only its own statistics:
 
 - sklearn validation (``validate_data`` with ``reset`` at the first call, finite float64
-  input, ``n_features_in_`` / ``feature_names_in_``, ``_parameter_constraints``);
+  input (or another of the method's ``_dtypes``), ``n_features_in_`` / ``feature_names_in_``, ``_parameter_constraints``);
 - a growing label set: ``classes_`` is sorted and holds the labels of ``classes`` (which
   pre-declares labels, at any call) and of every label met; when a new label sorts between
   known ones, the method re-indexes its per-class state with the ``position`` it is given
@@ -25,7 +25,7 @@ from scipy import sparse
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
 from sklearn.utils.metaestimators import available_if
 from sklearn.utils.multiclass import check_classification_targets, unique_labels
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted, column_or_1d, validate_data
 
 
 def grow_rows(array, position, n_rows):
@@ -88,6 +88,8 @@ class StreamingClassifier(ClassifierMixin, BaseEstimator):
     """
 
     _parameter_constraints: dict = {}
+    # The dtypes rows are validated to (the first one unless the input has another).
+    _dtypes = np.float64
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
@@ -137,14 +139,14 @@ class StreamingClassifier(ClassifierMixin, BaseEstimator):
 
     def _partial_fit(self, X, y, classes):
         first_call = not hasattr(self, "classes_")
-        X, y = validate_data(self, X, y, reset=first_call, dtype=np.float64)
+        X, y = validate_data(self, X, y, reset=first_call, dtype=self._dtypes)
         check_classification_targets(y)
         old_classes = self.classes_ if not first_call else np.array([], dtype=y.dtype)
         parts = [y] if first_call else [old_classes, y]
         if classes is not None:
-            declared = np.asarray(classes)
-            check_classification_targets(declared)
-            parts.append(declared)
+            # Not check_classification_targets: a declared label set is all distinct
+            # labels, which that check would take for a regression target.
+            parts.append(column_or_1d(classes))
         # unique_labels sorts, and rejects a mix of strings and numbers.
         new_classes = unique_labels(*parts)
         position = np.searchsorted(new_classes, old_classes)
@@ -199,8 +201,9 @@ class StreamingClassifier(ClassifierMixin, BaseEstimator):
         Returns
         -------
         ndarray of shape (n_samples, n_classes), or (n_samples,) for two classes
-            The method's scores (see its ``_scores``). With two classes, sklearn's
-            binary convention: the second class's score minus the first's.
+            The method's per-class scores (its class documentation says which).
+            With two classes, sklearn's binary convention: the second class's score
+            minus the first's.
         """
         scores = self._masked(self._scores(self._validate_query(X)))
         if scores.shape[1] == 2:
@@ -229,4 +232,4 @@ class StreamingClassifier(ClassifierMixin, BaseEstimator):
 
     def _validate_query(self, X):
         check_is_fitted(self)
-        return validate_data(self, X, reset=False, dtype=np.float64)
+        return validate_data(self, X, reset=False, dtype=self._dtypes)

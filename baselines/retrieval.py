@@ -20,7 +20,8 @@ def _appended(buffer, n_used, rows):
     needed = n_used + rows.shape[0]
     if buffer is None or buffer.shape[0] < needed:
         capacity = max(needed, 2 * (0 if buffer is None else buffer.shape[0]))
-        grown = np.empty((capacity, *rows.shape[1:]), dtype=rows.dtype)
+        dtype = rows.dtype if buffer is None else buffer.dtype
+        grown = np.empty((capacity, *rows.shape[1:]), dtype=dtype)
         if n_used:
             grown[:n_used] = buffer[:n_used]
         buffer = grown
@@ -28,10 +29,30 @@ def _appended(buffer, n_used, rows):
     return buffer
 
 
+class _SklearnIndex:
+    """Brute-force search over ``frames`` by sklearn's ``NearestNeighbors``, fitted on first use.
+
+    ``NearestNeighbors.fit`` validates every stored frame (O(n d)); fitting it at each
+    ``partial_fit`` would cost O(n^2 d / B) over a stream of many small calls. Fitted
+    at the first query instead and kept until a call adds frames (which makes a new
+    index), it is fitted once per stretch of queries.
+    """
+
+    def __init__(self, frames, metric):
+        self.frames = frames
+        self.metric = metric
+        self.fitted = None
+
+    def kneighbors(self, X, n_neighbors):
+        if self.fitted is None:
+            self.fitted = NearestNeighbors(algorithm="brute", metric=self.metric).fit(self.frames)
+        return self.fitted.kneighbors(X, n_neighbors)
+
+
 def _build_index(frames, metric, backend):
     """A nearest-neighbour index over ``frames`` (a view of the stored rows)."""
     if backend == "sklearn":
-        return NearestNeighbors(algorithm="brute", metric=metric).fit(frames)
+        return _SklearnIndex(frames, metric)
     import faiss  # optional: only the faiss backend needs it
 
     index = faiss.IndexFlatIP(frames.shape[1]) if metric == "cosine" else faiss.IndexFlatL2(
@@ -77,6 +98,13 @@ class KNNRetrieval(StreamingClassifier):
         the same neighbours up to float32 rounding of near-equal distances. The faiss
         index grows with each call instead of being rebuilt.
 
+    Notes
+    -----
+    Frames are stored in the dtype of the first call's rows when it is float32 (as
+    DINOv2 descriptors often are), else in float64; later rows and queries are cast to
+    it. The storage grows geometrically (its capacity doubles when full), so it holds
+    up to twice the stored frames; a pickle holds only the frames.
+
     Attributes
     ----------
     classes_ : ndarray of shape (n_classes,)
@@ -119,6 +147,9 @@ class KNNRetrieval(StreamingClassifier):
         self.n_neighbors = n_neighbors
         self.metric = metric
         self.backend = backend
+
+    # float32 descriptors are stored as float32: half the memory of float64 copies.
+    _dtypes = [np.float64, np.float32]
 
     def _update(self, X, codes, position, n_classes):
         first_call = not hasattr(self, "n_samples_fit_")
@@ -180,7 +211,7 @@ class KNNRetrieval(StreamingClassifier):
             Indices of the frames in the order they were streamed (``0`` is the first
             row of the first call).
         """
-        X = self._validate_query(X)
+        X = self._validate_query(X).astype(self._frames.dtype, copy=False)
         if n_neighbors is None:
             n_neighbors = self.n_neighbors
         if not isinstance(n_neighbors, Integral) or isinstance(n_neighbors, bool) or n_neighbors < 1:

@@ -16,9 +16,12 @@ from ._analytic import (
 )
 from ._doc_link import link_to_api_pages
 from ._neural_adapter import DisentangledDomainAdapter
+from ._open_set import OpenSetClassifier
 from ._pipeline import IncrementalPipeline, make_incremental_pipeline
+from ._place_recognizer import make_place_recognizer
 from ._session import SessionAligner
 from ._spatial import SpatialQuantizer
+from ._subclass import HashedSubclassClassifier, center_rows
 from ._teacher import TaskSpecialistTeacher
 
 __version__ = "0.1.0"
@@ -30,15 +33,19 @@ __all__ = [
     "DisentangledDomainAdapter",
     "GMMACILClassifier",
     "HACILClassifier",
+    "HashedSubclassClassifier",
     "IncrementalPipeline",
     "MomentAligner",
+    "OpenSetClassifier",
     "SLAMClassifier",
     "SessionAligner",
     "SpatialQuantizer",
     "TaskSpecialistTeacher",
     "UACILClassifier",
     "VARIANT_NAMES",
+    "center_rows",
     "make_incremental_pipeline",
+    "make_place_recognizer",
     "make_variant",
 ]
 

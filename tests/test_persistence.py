@@ -17,11 +17,13 @@ from sklearn_acil import (
     GMMACILClassifier,
     HACILClassifier,
     MomentAligner,
+    OpenSetClassifier,
     SessionAligner,
     SLAMClassifier,
     TaskSpecialistTeacher,
     UACILClassifier,
     make_incremental_pipeline,
+    make_place_recognizer,
 )
 from sklearn_acil._spatial import SpatialQuantizer
 from sklearn_acil.persistence import TRUSTED_TYPES, trusted_types
@@ -109,6 +111,12 @@ NUMPY_CASES = {
             AnalyticDomainAdapter(), Normalizer(), SLAMClassifier(random_state=0)
         )
     ),
+    "OpenSetClassifier": _classifier_case(
+        lambda: OpenSetClassifier(
+            SLAMClassifier(random_state=0, keep_feature_statistics=True), kind="cosine", threshold=0.5
+        )
+    ),
+    "make_place_recognizer": _classifier_case(lambda: make_place_recognizer(n_codes=4)),
 }
 
 

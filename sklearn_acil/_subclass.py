@@ -186,6 +186,11 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
         "random_state": ["random_state"],
     }
 
+    # Read by IncrementalPipeline: a call rebinds the attributes to new objects
+    # (the analytic classifier is updated on a copy), never changes one in place,
+    # so restoring the attribute dict undoes a failed call without a deep copy.
+    _rebinds_state = True
+
     def __init__(self, n_codes=64, relative_reg=16.0, kappa=16.0, random_state=None):
         self.n_codes = n_codes
         self.relative_reg = relative_reg

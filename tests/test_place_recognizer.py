@@ -132,3 +132,15 @@ def test_loads_with_skops_and_the_trusted_list(stream):
     loaded = sio.loads(sio.dumps(recognizer), trusted=trusted_types())
     X_test = next(iter(tests.values()))[0]
     np.testing.assert_array_equal(loaded.decision_function(X_test), recognizer.decision_function(X_test))
+
+
+def test_user_guide_blocks_run_alone():
+    pytest.importorskip("sklearn_acil.metrics", reason="the page uses sklearn_acil.metrics")
+    import re
+    from pathlib import Path
+
+    page = Path(__file__).resolve().parents[1] / "docs" / "user_guide" / "recognizing_places.md"
+    blocks = re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)
+    assert blocks
+    for block in blocks:
+        exec(compile(block, str(page), "exec"), {})

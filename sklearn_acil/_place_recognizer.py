@@ -9,7 +9,7 @@ from ._subclass import HashedSubclassClassifier, center_rows
 __all__ = ["make_place_recognizer"]
 
 
-def make_place_recognizer(*, n_codes=64, relative_reg=16.0, kappa=16.0, random_state=0):
+def make_place_recognizer(*, n_codes=64, n_tables=2, relative_reg=16.0, kappa=16.0, random_state=0):
     """The analytic place recognizer: session alignment, row centering, hashed sub-places.
 
     The pipeline has three steps, each set by a rule that reads no label of a
@@ -23,25 +23,31 @@ def make_place_recognizer(*, n_codes=64, relative_reg=16.0, kappa=16.0, random_s
        each row minus the mean of its own features (row-wise, no statistic).
     3. :class:`HashedSubclassClassifier`: each place is split into sub-places by
        a data-free hash (the largest of ``n_codes`` random projections of the
-       row, directions drawn from the input width and ``random_state``), an
-       analytic classifier (recursive ridge on L2-normalized rows, one-hot
-       targets, cosine logits) learns the sub-places, and a place scores its
-       best sub-place. Its regularization is ``reg = relative_reg * n / d``
-       (``n`` rows learned, ``d`` features), i.e. ``relative_reg`` times the
-       mean eigenvalue of the Gram part of R, recomputed from the streamed
-       state whenever W is solved.
+       row, directions drawn from the input width and ``random_state``), in
+       each of ``n_tables`` independent tables; one analytic classifier
+       (recursive ridge on L2-normalized rows, one-hot targets, cosine logits)
+       learns the sub-places of all tables, and a place scores its best
+       sub-place, averaged over the tables. Its regularization is
+       ``reg = relative_reg * n / d`` (``n`` rows learned, counted once per
+       table, ``d`` features), i.e. ``relative_reg`` times the mean eigenvalue
+       of the Gram part of R, recomputed from the streamed state whenever W is
+       solved.
 
     Every step is either data-free, row-wise, or an exact streamed statistic,
     and ``reg`` acts at solve time: the pipeline streamed over any split of the
     rows into ``partial_fit`` calls equals one call on all of them. Its state
     does not grow with the frames: the aligner's 2 d moments, the d x
-    ``n_codes`` directions, and the analytic state's d x d precision and d x S
-    cross-correlation for S learned sub-places (at most ``n_places * n_codes``).
+    ``n_tables * n_codes`` directions, and the analytic state's d x d precision
+    and d x S cross-correlation for S learned sub-places (at most
+    ``n_places * n_tables * n_codes``).
 
     Parameters
     ----------
     n_codes : int, default=64
-        Sub-places a place can be split into (the hash's random directions).
+        Sub-places a place can be split into in one table (the hash's random
+        directions).
+    n_tables : int, default=2
+        Independent hash tables; the update costs one Gram product per table.
     relative_reg : float, default=16.0
         Ridge regularization in units of the mean eigenvalue of the Gram part of R.
     kappa : float, default=16.0
@@ -62,8 +68,9 @@ def make_place_recognizer(*, n_codes=64, relative_reg=16.0, kappa=16.0, random_s
     Notes
     -----
     The constants were chosen on coarse grids (``n_codes`` in 16 to 128,
-    ``relative_reg`` in 0.25 to 128) and checked on streams they were not
-    chosen on; the user guide's "Recognizing places" gives the measurements.
+    ``n_tables`` in 1 to 4, ``relative_reg`` in 0.25 to 128) and checked on
+    streams they were not chosen on; the user guide's "Recognizing places"
+    gives the measurements.
 
     Examples
     --------
@@ -87,6 +94,10 @@ def make_place_recognizer(*, n_codes=64, relative_reg=16.0, kappa=16.0, random_s
         SessionAligner(),
         FunctionTransformer(center_rows, feature_names_out="one-to-one"),
         HashedSubclassClassifier(
-            n_codes=n_codes, relative_reg=relative_reg, kappa=kappa, random_state=random_state
+            n_codes=n_codes,
+            n_tables=n_tables,
+            relative_reg=relative_reg,
+            kappa=kappa,
+            random_state=random_state,
         ),
     )

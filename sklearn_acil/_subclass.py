@@ -6,9 +6,10 @@ frame, a single ridge column per class cannot. Here each class is split into
 sub-classes by a fixed random hash of the row's direction (the index of the
 largest of ``n_codes`` random projections, drawn from the input width alone),
 the sub-classes are learned as classes of one :class:`AnalyticClassifier`, and a
-class scores the largest logit of its sub-classes. The hash reads one row at a
-time, so the sub-class targets, and with them the analytic state, are the same
-for any split of the rows into calls.
+class scores the largest logit of its sub-classes (averaged over a few
+independent hash tables). The hash reads one row at a time, so the sub-class
+targets, and with them the analytic state, are the same for any split of the
+rows into calls.
 """
 
 import copy
@@ -57,62 +58,81 @@ def center_rows(X):
     return X - X.mean(axis=1, keepdims=True)
 
 
-def hash_codes(X, directions):
-    """The sub-class code of each row: the index of its largest random projection.
+def hash_codes(X, directions, n_tables=1):
+    """The sub-class code of each row in each table: the index of its largest projection.
 
-    ``argmax_j x . r_j`` over the columns ``r_j`` of ``directions``. The code
-    does not change when a row is multiplied by a positive number, so it is the
-    code of the L2-normalized row the analytic classifier learns on.
+    ``directions`` holds ``n_tables`` blocks of ``n_codes`` columns; the code of
+    row ``x`` in table ``t`` is ``argmax_j x . r_tj`` over the block's columns.
+    The code does not change when a row is multiplied by a positive number, so it
+    is the code of the L2-normalized row the analytic classifier learns on.
+    Returns an array of shape (n_tables, n_samples).
     """
-    return np.argmax(X @ directions, axis=1)
+    projections = (X @ directions).reshape(X.shape[0], n_tables, -1)
+    return np.argmax(projections, axis=2).T
 
 
 def subclass_labels(class_ids, codes, n_codes):
-    """Integer sub-class labels ``class_id * n_codes + code``, sorted by class then code."""
-    return np.asarray(class_ids, dtype=np.int64) * n_codes + codes
+    """Integer sub-class labels ``(class_id * n_tables + table) * n_codes + code``.
+
+    ``codes`` is (n_tables, n_samples); the labels have the same shape and sort
+    by class, then table, then code.
+    """
+    n_tables = codes.shape[0]
+    tables = np.arange(n_tables, dtype=np.int64)[:, None]
+    return (np.asarray(class_ids, dtype=np.int64)[None, :] * n_tables + tables) * n_codes + codes
 
 
-def pool_subclasses(logits, sub_labels, n_codes, n_ids):
-    """Per row and class id, the largest logit of the class's learned sub-classes.
+def pool_subclasses(logits, sub_labels, n_codes, n_tables, n_ids):
+    """Per row and class id, the mean over tables of the largest logit of its sub-classes.
 
     ``logits`` has one column per learned sub-class, labelled by ``sub_labels``
-    (sorted, so a class's sub-classes are contiguous); class ids without a
-    learned sub-class get ``-inf``.
+    (sorted, so the sub-classes of a class and table are contiguous); a class id
+    without a learned sub-class in some table gets ``-inf``.
     """
-    ids = sub_labels // n_codes
-    starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
-    pooled = np.full((logits.shape[0], n_ids), -np.inf)
-    pooled[:, ids[starts]] = np.maximum.reduceat(logits, starts, axis=1)
-    return pooled
+    groups = sub_labels // n_codes  # class_id * n_tables + table
+    starts = np.flatnonzero(np.r_[True, groups[1:] != groups[:-1]])
+    best = np.full((logits.shape[0], n_ids * n_tables), -np.inf)
+    best[:, groups[starts]] = np.maximum.reduceat(logits, starts, axis=1)
+    return best.reshape(logits.shape[0], n_ids, n_tables).mean(axis=2)
 
 
 class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
     """Analytic class-incremental classifier over hashed sub-classes.
 
-    Each row's sub-class is its class and its code, the index of the largest of
-    ``n_codes`` random projections of the row (directions drawn from a standard
-    normal, seeded by ``random_state``, on the first call, from the input width
-    only). The sub-classes are learned as the classes of an
-    :class:`AnalyticClassifier` (recursive ridge regression on L2-normalized rows,
-    one-hot targets, cosine logits, Eq. 15-17), and a class scores the largest
-    logit of its learned sub-classes. Only the sub-classes that receive rows are
-    added to the analytic state, so its width is at most
-    ``n_classes * n_codes`` columns, whatever the number of rows.
+    Each of ``n_tables`` hash tables gives a row a code, the index of the largest
+    of its ``n_codes`` random projections of the row (directions drawn from a
+    standard normal, seeded by ``random_state``, on the first call, from the input
+    width only); the row's sub-class in a table is its class and that code. The
+    sub-classes of all tables are learned as the classes of one
+    :class:`AnalyticClassifier` (recursive ridge regression on L2-normalized
+    rows, one-hot targets, cosine logits, Eq. 15-17): each row is learned once
+    per table, with that table's sub-class as its label, so the tables share one
+    precision matrix and each sub-class column is the ridge solution of its own
+    table. A class scores, per table, the largest logit of its learned
+    sub-classes, averaged over the tables (independent hashes average out the
+    luck of one partition). Only the sub-classes that receive rows are added to
+    the analytic state, so its width is at most ``n_classes * n_tables *
+    n_codes`` columns, whatever the number of rows.
 
     The ridge regularization follows the data: ``reg = relative_reg * n / d``,
-    with ``n`` the learned weight of the rows (their number, without
-    ``sample_weight``) and ``d`` the input width. The rows are L2-normalized, so
-    ``n / d`` is the mean eigenvalue of the Gram part of R, and ``relative_reg``
-    the regularization relative to it: the same shrinkage whatever the length
-    of the stream or the width of the rows. As ``reg`` acts when W is solved,
+    with ``n`` the learned weight of the rows in the analytic state (``n_tables``
+    times their number, without ``sample_weight``) and ``d`` the input width.
+    The rows are L2-normalized, so ``n / d`` is the mean eigenvalue of the Gram
+    part of R, and ``relative_reg`` the regularization relative to it: the same
+    shrinkage whatever the length of the stream, the width of the rows or the
+    number of tables. As ``reg`` acts when W is solved,
     not when rows are learned, the rule gives, for any split of the rows into
     calls, the classifier that learned all of them at once.
 
     Parameters
     ----------
     n_codes : int, default=64
-        Number of random directions of the hash, i.e. of sub-classes a class can
-        be split into. 1 gives plain ACIL with the regularization rule.
+        Number of random directions of each hash table, i.e. of sub-classes a
+        class can be split into. 1 (with ``n_tables=1``) gives plain ACIL with
+        the regularization rule.
+    n_tables : int, default=2
+        Number of independent hash tables. The update costs ``n_tables`` Gram
+        products of the call's rows.
     relative_reg : float, default=16.0
         Ridge regularization in units of the mean eigenvalue of the Gram part of
         R (``reg = relative_reg * n / d``). Read when W is solved, so that
@@ -129,15 +149,15 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
     learned_mask_ : ndarray of bool of shape (n_classes,)
         Which classes have a learned sub-class. The others get logit 0,
         probability 0, and are never predicted.
-    directions_ : ndarray of shape (n_features_in_, n_codes)
-        The hash directions.
+    directions_ : ndarray of shape (n_features_in_, n_tables * n_codes)
+        The hash directions, table after table.
     class_ids_ : ndarray of int64 of shape (n_classes,)
         The id of each class in the sub-class labels (ids are given in the order
         the classes are first declared or seen, so that a new class never
         renames the sub-classes already learned).
     estimator_ : AnalyticClassifier
         The analytic classifier of the sub-classes, whose labels are
-        ``class_id * n_codes + code``.
+        ``(class_id * n_tables + table) * n_codes + code``.
     reg_ : float
         The ``reg`` the rule gives for the rows learned so far.
     n_features_in_ : int
@@ -153,8 +173,8 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
     Notes
     -----
     Memory is that of the analytic state, O(d^2 + d S) for S learned
-    sub-classes (at most ``n_classes * n_codes``), plus the d x ``n_codes``
-    directions; no row is kept. ``merge`` adds the states of two classifiers
+    sub-classes (at most ``n_classes * n_tables * n_codes``), plus the d x
+    ``n_tables * n_codes`` directions; no row is kept. ``merge`` adds the states of two classifiers
     with the same directions. ``unlearn`` and ``dask_partial_fit`` are not
     offered.
 
@@ -175,12 +195,13 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
     >>> clf = clf.partial_fit(X[:150], y[:150], classes=[0, 1]).partial_fit(X[150:], y[150:])
     >>> float(clf.score(X, y))
     1.0
-    >>> float(clf.reg_) == 16.0 * 200 / 4
+    >>> float(clf.reg_) == 16.0 * 2 * 200 / 4  # relative_reg * n_tables * rows / features
     True
     """
 
     _parameter_constraints: dict = {
         "n_codes": [Interval(Integral, 1, None, closed="left")],
+        "n_tables": [Interval(Integral, 1, None, closed="left")],
         "relative_reg": [Interval(Real, 0, None, closed="neither")],
         "kappa": [Interval(Real, 0, None, closed="neither")],
         "random_state": ["random_state"],
@@ -191,8 +212,9 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
     # so restoring the attribute dict undoes a failed call without a deep copy.
     _rebinds_state = True
 
-    def __init__(self, n_codes=64, relative_reg=16.0, kappa=16.0, random_state=None):
+    def __init__(self, n_codes=64, n_tables=2, relative_reg=16.0, kappa=16.0, random_state=None):
         self.n_codes = n_codes
+        self.n_tables = n_tables
         self.relative_reg = relative_reg
         self.kappa = kappa
         self.random_state = random_state
@@ -254,15 +276,20 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
             class_ids = self._grown_ids(known, classes_)
             if reset:
                 rng = check_random_state(self.random_state)
-                directions = rng.standard_normal(size=(X.shape[1], self.n_codes))
+                directions = rng.standard_normal(size=(X.shape[1], self.n_tables * self.n_codes))
                 estimator = AnalyticClassifier(reg=1.0, kappa=self.kappa, solver="cholesky")
             else:
                 directions = self.directions_
                 # A copy: a failed update below must leave the fitted state as it was.
                 estimator = copy.copy(self.estimator_)
-            codes = hash_codes(X, directions)
+            codes = hash_codes(X, directions, self.n_tables)
             ids = class_ids[np.searchsorted(classes_, y)]
-            estimator.partial_fit(X, subclass_labels(ids, codes, self.n_codes), sample_weight=sample_weight)
+            labels = subclass_labels(ids, codes, self.n_codes).ravel()
+            # Each row once per table: the tables share R (n_tables times the Gram,
+            # matched by the rule's n) and each keeps its own sub-class columns.
+            rows = np.tile(X, (self.n_tables, 1)) if self.n_tables > 1 else X
+            weights = None if sample_weight is None else np.tile(sample_weight, self.n_tables)
+            estimator.partial_fit(rows, labels, sample_weight=weights)
             self.directions_ = directions
             self.classes_ = classes_
             self.class_ids_ = class_ids
@@ -290,7 +317,7 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
     @property
     def learned_mask_(self):
         check_is_fitted(self)
-        learned_ids = np.unique(self._learned_sub_labels() // self.n_codes)
+        learned_ids = np.unique(self._learned_sub_labels() // (self.n_codes * self.n_tables))
         return np.isin(self.class_ids_, learned_ids)
 
     def _learned_sub_labels(self):
@@ -316,12 +343,16 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
         if sub_logits.ndim == 1:  # two sub-classes: sklearn's binary convention
             sub_logits = np.column_stack([np.zeros_like(sub_logits), sub_logits])
         pooled = pool_subclasses(
-            sub_logits[:, learned], estimator.classes_[learned], self.n_codes, self.class_ids_.max() + 1
+            sub_logits[:, learned],
+            estimator.classes_[learned],
+            self.n_codes,
+            self.n_tables,
+            self.class_ids_.max() + 1,
         )
         return pooled[:, self.class_ids_]
 
     def decision_function(self, X):
-        """Per class, the largest cosine logit of its learned sub-classes; 0 if none.
+        """Per class, the mean over tables of its best sub-class's cosine logit; 0 if unlearned.
 
         Parameters
         ----------

@@ -22,47 +22,61 @@ def test_hash_codes_by_hand():
     directions = np.array([[1.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
     X = np.array([[2.0, 1.0], [0.1, 3.0], [-1.0, 0.0], [4.0, 4.0]])
     # projections: [2, 1, -2], [0.1, 3, -0.1], [-1, 0, 1], [4, 4, -4] (a tie goes to the first)
-    np.testing.assert_array_equal(hash_codes(X, directions), [0, 1, 2, 0])
+    np.testing.assert_array_equal(hash_codes(X, directions), [[0, 1, 2, 0]])
     # a positive scale of a row keeps its code
-    np.testing.assert_array_equal(hash_codes(5.0 * X, directions), [0, 1, 2, 0])
+    np.testing.assert_array_equal(hash_codes(5.0 * X, directions), [[0, 1, 2, 0]])
+    # two tables of two directions: [x0, x1] then [-x0, x1]
+    two = np.array([[1.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, 1.0]])
+    np.testing.assert_array_equal(hash_codes(X, two, n_tables=2), [[0, 1, 1, 0], [1, 1, 0, 1]])
 
 
-def test_pool_subclasses_by_hand():
-    sub_labels = subclass_labels([0, 0, 2], [1, 3, 0], n_codes=4)
-    np.testing.assert_array_equal(sub_labels, [1, 3, 8])
-    logits = np.array([[0.2, 0.7, -0.1], [0.9, -0.5, 0.3]])
-    pooled = pool_subclasses(logits, sub_labels, n_codes=4, n_ids=3)
-    np.testing.assert_array_equal(pooled, [[0.7, -np.inf, -0.1], [0.9, -np.inf, 0.3]])
+def test_subclass_labels_and_pooling_by_hand():
+    # class ids 0, 0, 2; two tables of 4 codes: label = (id * 2 + table) * 4 + code
+    codes = np.array([[1, 3, 0], [2, 2, 1]])
+    labels = subclass_labels([0, 0, 2], codes, n_codes=4)
+    np.testing.assert_array_equal(labels, [[1, 3, 16], [6, 6, 21]])
+    sub_labels = np.array([1, 3, 6, 16, 21])  # sorted learned sub-classes
+    logits = np.array([[0.2, 0.7, 0.1, -0.1, 0.5], [0.9, -0.5, 0.3, 0.3, -0.3]])
+    pooled = pool_subclasses(logits, sub_labels, n_codes=4, n_tables=2, n_ids=3)
+    # class 0: table 0 max(0.2, 0.7), table 1: 0.1; class 2: table 0 -0.1, table 1 0.5
+    np.testing.assert_allclose(pooled, [[0.4, -np.inf, 0.2], [0.6, -np.inf, 0.0]])
 
 
 def test_center_rows_by_hand():
     np.testing.assert_allclose(center_rows([[1.0, 2.0, 6.0]]), [[-2.0, -1.0, 3.0]])
 
 
-def test_incremental_equals_closed_form_ridge_on_subclasses():
+@pytest.mark.parametrize("n_tables", [1, 3])
+def test_incremental_equals_closed_form_ridge_on_subclasses(n_tables):
     X, y = _views()
-    clf = HashedSubclassClassifier(n_codes=8, relative_reg=2.0, kappa=3.0, random_state=0)
+    clf = HashedSubclassClassifier(
+        n_codes=8, n_tables=n_tables, relative_reg=2.0, kappa=3.0, random_state=0
+    )
     for rows in np.array_split(np.random.default_rng(1).permutation(len(y)), [5, 6, 100]):
         clf.partial_fit(X[rows], y[rows], classes=np.arange(4))
-    # The closed form: ridge on the L2-normalized rows with one-hot sub-class targets.
+    # The closed form, table by table: ridge on the L2-normalized rows with one-hot
+    # sub-class targets at reg = relative_reg * rows / features, then per class the
+    # best sub-class logit, averaged over the tables.
     Z = X / np.linalg.norm(X, axis=1, keepdims=True)
-    sub = y * 8 + np.argmax(X @ clf.directions_, axis=1)
-    labels = np.unique(sub)
-    Y = (sub[:, None] == labels[None, :]).astype(float)
     reg = 2.0 * len(y) / X.shape[1]
-    W = np.linalg.solve(Z.T @ Z + reg * np.eye(X.shape[1]), Z.T @ Y)
-    logits = 3.0 * (Z @ W) / np.linalg.norm(W, axis=0)
-    expected = np.full((len(y), 4), -np.inf)
-    for column, label in enumerate(labels):
-        c = label // 8
-        expected[:, c] = np.maximum(expected[:, c], logits[:, column])
-    assert clf.reg_ == pytest.approx(reg, rel=1e-15)
+    R = Z.T @ Z + reg * np.eye(X.shape[1])
+    expected = np.zeros((len(y), 4))
+    for t in range(n_tables):
+        sub = y * 8 + np.argmax(X @ clf.directions_[:, 8 * t : 8 * (t + 1)], axis=1)
+        labels = np.unique(sub)
+        W = np.linalg.solve(R, Z.T @ (sub[:, None] == labels[None, :]))
+        logits = 3.0 * (Z @ W) / np.linalg.norm(W, axis=0)
+        best = np.full((len(y), 4), -np.inf)
+        for column, label in enumerate(labels):
+            best[:, label // 8] = np.maximum(best[:, label // 8], logits[:, column])
+        expected += best / n_tables
+    assert clf.reg_ == pytest.approx(n_tables * reg, rel=1e-15)
     np.testing.assert_allclose(clf.decision_function(X), expected, rtol=0, atol=1e-10)
 
 
 def test_one_code_is_acil_at_the_rule_reg():
     X, y = _views(seed=2)
-    clf = HashedSubclassClassifier(n_codes=1, relative_reg=0.5).fit(X, y)
+    clf = HashedSubclassClassifier(n_codes=1, n_tables=1, relative_reg=0.5).fit(X, y)
     acil = ACILClassifier(reg=0.5 * len(y) / X.shape[1]).fit(X, y)
     np.testing.assert_allclose(clf.decision_function(X), acil.decision_function(X), rtol=0, atol=1e-10)
 

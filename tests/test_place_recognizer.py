@@ -101,7 +101,8 @@ def test_rule_is_deterministic_and_reads_no_test_label(stream):
         np.testing.assert_array_equal(predictions[name], predictions_again[name])
     # The rule reads the training rows only: relative_reg times rows (once per
     # hash table) over features.
-    assert first["reg"] == pytest.approx(16.0 * 2 * len(y) / X.shape[1], rel=1e-15)
+    n_tables = make_place_recognizer()[-1].n_tables
+    assert first["reg"] == pytest.approx(16.0 * n_tables * len(y) / X.shape[1], rel=1e-15)
 
 
 def test_pickled_mid_stream_goes_on_as_the_original(stream):

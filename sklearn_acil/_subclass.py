@@ -459,3 +459,21 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
         tags = super().__sklearn_tags__()
         tags.input_tags.allow_nan = False
         return tags
+
+    def _expected_failed_checks(self):
+        """scikit-learn common checks this classifier fails by design, ``{check: reason}``.
+
+        Read by ``tests/test_common.py`` and ``python -m benchmarks conformance``.
+        """
+        if self.n_codes == 1:
+            return {}
+        return {
+            "check_classifiers_train": (
+                "the check's 3 blobs have 2 features: L2-normalized, a row is an angle, "
+                "and the hash cuts each blob into angular sectors scored by their own "
+                "few-row sub-class columns, which at the default n_codes stays below "
+                "the 0.83 training accuracy asked (n_codes=1, one column per class, "
+                "passes); the "
+                "sub-classes are meant for descriptors of hundreds of features"
+            )
+        }

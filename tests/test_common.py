@@ -88,19 +88,12 @@ CORE_ESTIMATORS = [
 ]
 
 
-SUBCLASS_TRAIN_REASON = (
-    "the check's 3 blobs have 2 features: L2-normalized, a row is an angle, and the hash "
-    "cuts each blob into angular sectors scored by their own (few-row) sub-class columns: "
-    "0.81 at the default n_codes=64 against the 0.83 asked (0.90 at n_codes=8; one column "
-    "per class, n_codes=1: 0.91). In make_place_recognizer, center_rows leaves 2 features "
-    "one degree of freedom, whose L2-normalized value is its sign (0.32). The sub-classes "
-    "are meant for descriptors of hundreds of features"
-)
-
-
 def _core_expected_failures(estimator):
-    if isinstance(estimator, HashedSubclassClassifier) and estimator.n_codes > 1:
-        return {"check_classifiers_train": SUBCLASS_TRAIN_REASON}
+    if isinstance(estimator, HashedSubclassClassifier):
+        # Measured: 0.81 at n_codes=64, 0.90 at 8 (0.91 with n_codes=1); in
+        # make_place_recognizer, center_rows leaves 2 features one degree of
+        # freedom, whose L2-normalized value is its sign (0.32).
+        return estimator._expected_failed_checks()
     if getattr(estimator, "compute_dtype", "float64") == "float32":
         return {
             "check_sample_weight_equivalence_on_dense_data": (

@@ -9,7 +9,7 @@ from ._subclass import HashedSubclassClassifier, center_rows
 __all__ = ["make_place_recognizer"]
 
 
-def make_place_recognizer(*, n_codes=64, n_tables=4, relative_reg=16.0, kappa=16.0, random_state=0):
+def make_place_recognizer(*, n_codes=64, n_tables=2, relative_reg=16.0, kappa=16.0, random_state=0):
     """The analytic place recognizer: session alignment, row centering, hashed sub-places.
 
     The pipeline has three steps, each set by a rule that reads no label of a
@@ -46,7 +46,7 @@ def make_place_recognizer(*, n_codes=64, n_tables=4, relative_reg=16.0, kappa=16
     n_codes : int, default=64
         Sub-places a place can be split into in one table (the hash's random
         directions).
-    n_tables : int, default=4
+    n_tables : int, default=2
         Independent hash tables; the update costs one Gram product per table.
     relative_reg : float, default=16.0
         Ridge regularization in units of the mean eigenvalue of the Gram part of R.

@@ -130,7 +130,7 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
         Number of random directions of each hash table, i.e. of sub-classes a
         class can be split into. 1 (with ``n_tables=1``) gives plain ACIL with
         the regularization rule.
-    n_tables : int, default=4
+    n_tables : int, default=2
         Number of independent hash tables. The update costs ``n_tables`` Gram
         products of the call's rows.
     relative_reg : float, default=16.0
@@ -195,7 +195,7 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
     >>> clf = clf.partial_fit(X[:150], y[:150], classes=[0, 1]).partial_fit(X[150:], y[150:])
     >>> float(clf.score(X, y))
     1.0
-    >>> float(clf.reg_) == 16.0 * 4 * 200 / 4  # relative_reg * n_tables * rows / features
+    >>> float(clf.reg_) == 16.0 * 2 * 200 / 4  # relative_reg * n_tables * rows / features
     True
     """
 
@@ -212,7 +212,7 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
     # so restoring the attribute dict undoes a failed call without a deep copy.
     _rebinds_state = True
 
-    def __init__(self, n_codes=64, n_tables=4, relative_reg=16.0, kappa=16.0, random_state=None):
+    def __init__(self, n_codes=64, n_tables=2, relative_reg=16.0, kappa=16.0, random_state=None):
         self.n_codes = n_codes
         self.n_tables = n_tables
         self.relative_reg = relative_reg

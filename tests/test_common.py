@@ -90,9 +90,9 @@ CORE_ESTIMATORS = [
 
 def _core_expected_failures(estimator):
     if isinstance(estimator, HashedSubclassClassifier):
-        # Measured: 0.81 at n_codes=64, 0.90 at 8 (0.91 with n_codes=1); in
-        # make_place_recognizer, center_rows leaves 2 features one degree of
-        # freedom, whose L2-normalized value is its sign (0.32).
+        # Measured with the default 2 tables: 0.75 at n_codes=64, 0.86 at 8 (0.91
+        # with n_codes=1); in make_place_recognizer, center_rows leaves 2 features
+        # one degree of freedom, whose L2-normalized value is its sign (0.33).
         return estimator._expected_failed_checks()
     if getattr(estimator, "compute_dtype", "float64") == "float32":
         return {

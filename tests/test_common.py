@@ -234,6 +234,13 @@ PIPELINE_XFAIL = {
 }
 
 
+PLACE_RECOGNIZER_TRAIN_REASON = (
+    "center_rows leaves the check's 2 features one degree of freedom, whose L2-normalized "
+    "value is its sign: 0.33 training accuracy against the 0.83 asked; the recognizer is "
+    "meant for descriptors of hundreds of features"
+)
+
+
 @parametrize_with_checks(
     [
         make_incremental_pipeline(MomentAligner(), SGDClassifier(random_state=0)),
@@ -250,7 +257,11 @@ PIPELINE_XFAIL = {
             "check_methods_subset_invariance": est[0]._expected_failed_checks()[
                 "check_methods_subset_invariance"
             ],
-            **_core_expected_failures(est[-1]),
+            **(
+                {"check_classifiers_train": PLACE_RECOGNIZER_TRAIN_REASON}
+                if isinstance(est[-1], HashedSubclassClassifier)
+                else {}
+            ),
         }
         if isinstance(est[0], SessionAligner)
         else PIPELINE_XFAIL

@@ -93,22 +93,16 @@ CORE_ESTIMATORS = [
     SLAMClassifier(random_state=0),
     TaskSpecialistTeacher(),
     HashedSubclassClassifier(random_state=0),
-    HashedSubclassClassifier(n_codes=1, relative_reg=0.5),
+    HashedSubclassClassifier(n_codes=1, n_tables=1, relative_reg=0.5),
 ]
 
 
-SUBCLASS_TRAIN_REASON = (
-    "the check's 3 blobs have 2 features: L2-normalized, a row is an angle, and the hash "
-    "cuts each blob into angular sectors scored by their own (few-row) sub-class columns, "
-    "which reaches 0.66 (n_codes=8) to 0.71 (64) against the 0.83 asked (n_codes=1, one "
-    "column per class: 0.91; in make_place_recognizer, center_rows also leaves 2 features "
-    "one degree of freedom); the sub-classes are meant for descriptors of hundreds of features"
-)
-
-
 def _core_expected_failures(estimator):
-    if isinstance(estimator, HashedSubclassClassifier) and estimator.n_codes > 1:
-        return {"check_classifiers_train": SUBCLASS_TRAIN_REASON}
+    if isinstance(estimator, HashedSubclassClassifier):
+        # Measured with the default 2 tables: 0.75 at n_codes=64, 0.86 at 8 (0.91
+        # with n_codes=1); in make_place_recognizer, center_rows leaves 2 features
+        # one degree of freedom, whose L2-normalized value is its sign (0.33).
+        return estimator._expected_failed_checks()
     if getattr(estimator, "compute_dtype", "float64") == "float32":
         return {
             "check_sample_weight_equivalence_on_dense_data": (
@@ -251,6 +245,13 @@ PIPELINE_XFAIL = {
 }
 
 
+PLACE_RECOGNIZER_TRAIN_REASON = (
+    "center_rows leaves the check's 2 features one degree of freedom, whose L2-normalized "
+    "value is its sign: 0.33 training accuracy against the 0.83 asked; the recognizer is "
+    "meant for descriptors of hundreds of features"
+)
+
+
 @parametrize_with_checks(
     [
         make_incremental_pipeline(MomentAligner(), SGDClassifier(random_state=0)),
@@ -270,6 +271,11 @@ PIPELINE_XFAIL = {
                 if check == "check_methods_subset_invariance"
             },
             **_core_expected_failures(est[-1]),
+            **(
+                {"check_classifiers_train": PLACE_RECOGNIZER_TRAIN_REASON}
+                if isinstance(est[-1], HashedSubclassClassifier)
+                else {}
+            ),
         }
         if isinstance(est[0], SessionAligner)
         else PIPELINE_XFAIL

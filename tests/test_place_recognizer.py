@@ -99,8 +99,10 @@ def test_rule_is_deterministic_and_reads_no_test_label(stream):
         np.testing.assert_array_equal(first[key], again[key])
     for name in tests:
         np.testing.assert_array_equal(predictions[name], predictions_again[name])
-    # The rule reads the training rows only: reg is relative_reg times rows / features.
-    assert first["reg"] == pytest.approx(16.0 * len(y) / X.shape[1], rel=1e-15)
+    # The rule reads the training rows only: relative_reg times rows (once per
+    # hash table) over features.
+    n_tables = make_place_recognizer()[-1].n_tables
+    assert first["reg"] == pytest.approx(16.0 * n_tables * len(y) / X.shape[1], rel=1e-15)
 
 
 def test_pickled_mid_stream_goes_on_as_the_original(stream):
@@ -132,3 +134,15 @@ def test_loads_with_skops_and_the_trusted_list(stream):
     loaded = sio.loads(sio.dumps(recognizer), trusted=trusted_types())
     X_test = next(iter(tests.values()))[0]
     np.testing.assert_array_equal(loaded.decision_function(X_test), recognizer.decision_function(X_test))
+
+
+def test_user_guide_blocks_run_alone():
+    pytest.importorskip("sklearn_acil.metrics", reason="the page uses sklearn_acil.metrics")
+    import re
+    from pathlib import Path
+
+    page = Path(__file__).resolve().parents[1] / "docs" / "user_guide" / "recognizing_places.md"
+    blocks = re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)
+    assert blocks
+    for block in blocks:
+        exec(compile(block, str(page), "exec"), {})

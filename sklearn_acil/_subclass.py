@@ -149,7 +149,7 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
     learned_mask_ : ndarray of bool of shape (n_classes,)
         Which classes have a learned sub-class. The others get logit 0,
         probability 0, and are never predicted.
-    directions_ : ndarray of shape (n_features_in_, n_tables * n_codes)
+    directions_ : ndarray of shape (`n_features_in_`, n_tables * n_codes)
         The hash directions, table after table.
     class_ids_ : ndarray of int64 of shape (n_classes,)
         The id of each class in the sub-class labels (ids are given in the order
@@ -162,7 +162,7 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
         The ``reg`` the rule gives for the rows learned so far.
     n_features_in_ : int
         Number of features seen in the first call.
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Names of features seen in the first call, when they are all strings.
 
     See Also

@@ -104,6 +104,7 @@ _DASK_AFTER_FIRST = (False, True, True, True)
 _ALL_DASK = (True, True, True, True)
 
 
+@pytest.mark.cluster
 @pytest.mark.parametrize(
     "name, through_dask",
     [
@@ -156,6 +157,7 @@ def test_each_solver_keeps_its_form(in_process, solver):
     _assert_same_model(streamed, in_memory, X)
 
 
+@pytest.mark.cluster
 def test_first_call_fits_a_random_projection_from_the_shape(client):
     X, y, _ = _stream(3)
     params = dict(projection=GaussianRandomProjection(n_components=6, random_state=0))
@@ -165,6 +167,7 @@ def test_first_call_fits_a_random_projection_from_the_shape(client):
     _assert_same_model(streamed, in_memory, X)
 
 
+@pytest.mark.cluster
 def test_growing_string_labels_equal_in_memory(client):
     X, y, _ = _stream(4)
     labels = np.array([f"place-{c:02d}" for c in y])
@@ -232,6 +235,7 @@ def _with_nan(X):
     return X
 
 
+@pytest.mark.cluster
 @pytest.mark.parametrize(
     "call, error, match",
     [
@@ -282,6 +286,7 @@ def test_many_classes_in_few_rows_are_a_classification_call(in_process):
     _assert_same_model(streamed, in_memory, X)
 
 
+@pytest.mark.cluster
 def test_readme_cluster_example_runs(capsys):
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     section = readme.split("## More data than one machine", 1)[1]
@@ -314,6 +319,7 @@ def test_dask_unlearn_equals_unlearn_in_memory(in_process, name):
     _assert_same_model(streamed, in_memory, X)
 
 
+@pytest.mark.cluster
 def test_dask_unlearn_runs_on_the_cluster_and_equals_never_learning(client):
     X, y, _ = _stream(3)
     tasks = _tasks(y)

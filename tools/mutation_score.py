@@ -25,7 +25,8 @@ from mutmut.mutation.diff_apply import get_diff_for_mutant
 
 def _strip_keyword(line, keyword):
     """The line without ``keyword=...`` (up to the next comma or closing parenthesis)."""
-    return re.sub(rf",?\s*{keyword}=[^,)]*", "", line).replace(", )", ")").replace(",)", ")")
+    # \b: ``lower`` must not match the end of ``precision_lower=``.
+    return re.sub(rf",?\s*\b{keyword}=[^,)]*", "", line).replace(", )", ")").replace(",)", ")")
 
 
 def _same_without(keyword):
@@ -48,8 +49,9 @@ def _replaced(old, *new):
 EQUIVALENT = [
     ("*", ".*", _same_without("check_finite"),
      "check_finite only adds a NaN/inf scan; every input was validated finite before"),
-    ("*", ".*", _same_without("lower"),
-     "cho_factor returns its triangle flag and cho_solve uses it: either triangle solves the same system"),
+    # Not solve_triangular(..., lower=True) of _lower_solver: its default is lower=False.
+    ("*", ".*", lambda r, a: "lower=0" in r and _same_without("lower")(r, a),
+     "lower=0 is the default of scipy's BLAS and LAPACK wrappers (?syrk, ?symm, ?trtri, ?potrf, ?potrs)"),
     ("sklearn_acil._alignment", "_geometric_projection", _same_without("assume_a"),
      "a general LU solve of the SPD prototype Gram gives the Cholesky solve's answer to rounding"),
     ("sklearn_acil._rls", "woodbury_update", _same_without("assume_a"),
@@ -89,6 +91,35 @@ EQUIVALENT = [
      "the unit-weight shortcut only skips multiplying by sqrt(1) = 1: the weighted path returns the same rows"),
     ("sklearn_acil._rls", "weighted_rows", _replaced("sparse.issparse(Y)", "sparse.issparse(None)"),
      "a sparse one-hot Y times the root weights gives the same values through the dense branch"),
+    # Speed only. These functions choose how many BLAS threads run a product, and the
+    # Gram update's path (syrk of a copy, or numpy's X^T X plus R): tests/test_rls_thresholds.py
+    # runs every equivalence test through both sides of every threshold, so either choice
+    # gives the same numbers.
+    ("sklearn_acil._rls", "machine_has_idle_core|is_small_work|blas_threads|_OneBlasThread\\..*",
+     lambda r, a: True,
+     "chooses the BLAS thread count (and the Gram update's path, both tested equal): speed only"),
+    ("sklearn_acil._rls", ".*", lambda r, a: r.startswith("with blas_threads(") and a.startswith("with blas_threads("),
+     "the work size given to blas_threads only chooses the BLAS thread count: speed only"),
+    ("sklearn_acil._rls", "gram_update", lambda r, a: r.startswith(("flops = ", "if is_small_work(")),
+     "the work size only chooses the thread count and the Gram path, both tested equal: speed only"),
+    ("sklearn_acil._rls", "_lower_solver", _replaced("<= EXPLICIT_FACTOR_INVERSE_ROWS", "< EXPLICIT_FACTOR_INVERSE_ROWS"),
+     "the explicit inverse and the triangular solve are tested equal on both sides of the threshold: speed only"),
+    ("sklearn_acil._rls", "_mirror_lower", lambda r, a: r.startswith("def _mirror_lower(matrix, block=")
+     and a.startswith("def _mirror_lower(matrix, block="),
+     "the default block size of the triangle copy: any positive block copies the same triangle (tested for blocks around the sizes)"),
+    ("sklearn_acil._rls", "_strict_upper", lambda r, a: r.startswith("@functools.lru_cache("),
+     "the size of a cache of read-only masks: speed only"),
+    ("sklearn_acil._rls", "_plus_gram_of_rows", lambda r, a: _same_without("overwrite_c")(r, a)
+     or a == r.replace("overwrite_c=1", "overwrite_c=2"),
+     "c is this call's own copy: syrk writing into it or into a new array gives the same numbers"),
+    ("sklearn_acil._rls", "woodbury_update", lambda r, a: r.startswith("factor = cholesky(capacitance")
+     and _same_without("overwrite")(r, a.replace("overwrite=False", "").replace("overwrite=None", "")),
+     "the capacitance is a temporary of this call: factoring it in place or in a copy gives the same factor"),
+    ("sklearn_acil._rls", "_cho_solve_lower", lambda r, a: _same_without("clean")(r, a) or a == r.replace("clean=0", "clean=1"),
+     "dpotrs(lower=0) reads only the factor's upper triangle: zeroing the other one (clean) changes nothing it reads"),
+    ("sklearn_acil._state", "merged", lambda r, a: r.startswith('form = "woodbury" if solver == "woodbury" else "cholesky"')
+     and a.startswith('form = "woodbury" if solver == "woodbury" else ') and "cholesky" in a.lower(),
+     "merge_states only tests form == 'woodbury': any other value is the Cholesky form"),
     ("sklearn_acil._mixture", "fit_partition", _same_without("n_init"),
      "n_init='auto' is KMeans' default"),
     ("sklearn_acil._targets", "mix_targets", _same_without("axis"),
@@ -138,11 +169,14 @@ def _changed_lines(diff):
 def equivalence_reason(mutant_name, diff):
     module, _, rest = mutant_name.partition(".x")
     rest = re.sub(r"__mutmut_\d+$", "", rest)
-    # mutmut names a function x_<name> and a method xǁ<class>ǁ<name>.
-    function = rest.split("ǁ")[-1] if "ǁ" in rest else rest[1:]
+    # mutmut names a function x_<name> and a method xǁ<class>ǁ<name>; a rule's function
+    # pattern matches <name>, or <class>.<name> for a method.
+    parts = rest.split("ǁ")
+    names = [parts[-1], f"{parts[1]}.{parts[2]}"] if len(parts) == 3 else [rest[1:]]
     removed, added = _changed_lines(diff)
     for rule_module, function_pattern, rule, reason in EQUIVALENT:
-        if _matches(rule_module, module) and _matches(function_pattern, function) and rule(removed, added):
+        if (_matches(rule_module, module) and any(_matches(function_pattern, n) for n in names)
+                and rule(removed, added)):
             return reason
     return None
 

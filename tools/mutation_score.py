@@ -120,6 +120,11 @@ EQUIVALENT = [
     ("sklearn_acil._state", "merged", lambda r, a: r.startswith('form = "woodbury" if solver == "woodbury" else "cholesky"')
      and a.startswith('form = "woodbury" if solver == "woodbury" else ') and "cholesky" in a.lower(),
      "merge_states only tests form == 'woodbury': any other value is the Cholesky form"),
+    ("sklearn_acil._state", "call_records", lambda r, a: r.startswith("table = np.column_stack(")
+     and a.startswith("table = np.column_stack(") and a.count("dtype=np.float64") == 1
+     and set(re.findall(r"dtype=([^,)]*)", a)) <= {"np.float64", "None"}
+     and _strip_keyword(r, "dtype") == _strip_keyword(a, "dtype"),
+     "column_stack promotes the real etas or fingerprints to the other column's float64: the same table"),
     ("sklearn_acil._mixture", "fit_partition", _same_without("n_init"),
      "n_init='auto' is KMeans' default"),
     ("sklearn_acil._targets", "mix_targets", _same_without("axis"),

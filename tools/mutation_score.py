@@ -125,6 +125,11 @@ EQUIVALENT = [
      and set(re.findall(r"dtype=([^,)]*)", a)) <= {"np.float64", "None"}
      and _strip_keyword(r, "dtype") == _strip_keyword(a, "dtype"),
      "column_stack promotes the real etas or fingerprints to the other column's float64: the same table"),
+    ("sklearn_acil._state", "call_records", _replaced("reshape(-1,", "reshape(-2,"),
+     "numpy's reshape infers the dimension given as any negative number, -2 as -1"),
+    ("sklearn_acil._state", "_logit_weights", _replaced("xp.where(total_mass > 0, total_mass, 1.0)",
+                                                        "xp.where(total_mass > 0, total_mass, 2.0)"),
+     "masses are non-negative: a class of total mass 0 has mass 0 in every component, and 0 / 2 = 0 / 1"),
     ("sklearn_acil._mixture", "fit_partition", _same_without("n_init"),
      "n_init='auto' is KMeans' default"),
     ("sklearn_acil._targets", "mix_targets", _same_without("axis"),

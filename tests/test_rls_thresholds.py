@@ -282,6 +282,11 @@ def test_auto_switches_form_at_the_cost_models_switching_point():
     cholesky_only = _rls.initial_state(12, 5, reg=0.1, form="cholesky")
     for horizon, form in [(0, "cholesky"), (1, "cholesky"), (2, "woodbury")]:
         assert _rls.choose_form(cholesky_only, 1, "auto", predicting=True, horizon=horizon) == form
+    # The default horizon is one call, in choose_form and in update_state.
+    assert _rls.choose_form(cholesky_only, 1, "auto", predicting=True) == "cholesky"
+    ready = cholesky_only.replaced(weights=np.zeros((12, 5)))
+    updated = _rls.update_state(ready, np.ones((1, 12)), np.ones((1, 5)), 1.0, "auto")
+    assert updated.has_precision and not updated.has_inverse
     # d = 30, B = 1, only K stored: Woodbury 2790.3 against Cholesky 900 + 27000 / horizon.
     woodbury_only = _rls.initial_state(30, 3, reg=0.1, form="woodbury")
     assert _rls.choose_form(woodbury_only, 1, "auto", horizon=14) == "woodbury"

@@ -13,7 +13,8 @@ def test_read_only_keeps_only_a_frozen_c_ordered_array_of_its_own():
     assert _state._read_only(frozen) is frozen
     for array in (
         np.arange(6.0),  # writeable
-        np.arange(12.0).reshape(3, 4)[:, ::2],  # not C-ordered
+        np.arange(12.0).reshape(3, 4)[:, ::2],  # not contiguous
+        np.asfortranarray(np.arange(6.0).reshape(2, 3)),  # Fortran-ordered
         frozen[1:],  # a view of another array's memory
     ):
         if array.base is not None:

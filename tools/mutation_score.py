@@ -130,6 +130,8 @@ EQUIVALENT = [
     ("sklearn_acil._state", "_logit_weights", _replaced("xp.where(total_mass > 0, total_mass, 1.0)",
                                                         "xp.where(total_mass > 0, total_mass, 2.0)"),
      "masses are non-negative: a class of total mass 0 has mass 0 in every component, and 0 / 2 = 0 / 1"),
+    ("sklearn_acil._state", "_read_only", _replaced('order="C"', 'order="c"'),
+     "numpy reads the memory order case-insensitively"),
     ("sklearn_acil._mixture", "fit_partition", _same_without("n_init"),
      "n_init='auto' is KMeans' default"),
     ("sklearn_acil._targets", "mix_targets", _same_without("axis"),

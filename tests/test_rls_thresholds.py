@@ -112,7 +112,8 @@ def test_woodbury_update_is_the_closed_form_on_both_sides(side, n_rows, predicti
     if predicting:
         state = state.replaced(weights=np.linalg.solve(precision, state.cross))
     X, Y = _rows(2, n_rows)
-    eta = 0.7
+    # eta = 2: a round number, so that a shortcut for eta = 1 taken for 2 would show.
+    eta = 0.7 if n_rows > 1 else 2.0
     updated = _rls.woodbury_update(state, X, Y, eta)
     new_precision = precision + eta * X.T @ X
     new_cross = state.cross + X.T @ Y

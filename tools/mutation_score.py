@@ -132,6 +132,13 @@ EQUIVALENT = [
      "masses are non-negative: a class of total mass 0 has mass 0 in every component, and 0 / 2 = 0 / 1"),
     ("sklearn_acil._state", "_read_only", _replaced('order="C"', 'order="c"'),
      "numpy reads the memory order case-insensitively"),
+    ("sklearn_acil._rls", "woodbury_update", lambda r, a: r.startswith("inverse = state.inverse_lower if xp is np")
+     and a in (r.replace("xp is np and", "xp is not np and"),
+               r.replace("if xp is np and state.has_inverse else", "if (xp is np and state.has_inverse) and False else")),
+     "inverse_of gives the full K, whose lower triangle (all the numpy update reads) is inverse_lower's; "
+     "off numpy they are one array: the mirrored copy costs time only"),
+    ("sklearn_acil._rls", "woodbury_update", _replaced("X if eta == 1.0 else", "X if (eta == 1.0) and False else"),
+     "the eta = 1 shortcut only skips multiplying by sqrt(1) = 1"),
     ("sklearn_acil._mixture", "fit_partition", _same_without("n_init"),
      "n_init='auto' is KMeans' default"),
     ("sklearn_acil._targets", "mix_targets", _same_without("axis"),

@@ -318,3 +318,28 @@ def test_the_core_keeps_its_arrays_on_their_device():
         produced.append(_rls.merge_states(cholesky, woodbury, 0.1, "woodbury").inverse)
         produced.append(_rls.add_statistics(cholesky, torch.ones((3, 3), **meta), torch.ones((3, 2), **meta), 0.5).precision)
     assert all(array.device.type == "meta" for array in produced)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_rows_times_symmetric_reads_the_lower_triangle_in_the_rows_dtype(dtype):
+    rng = np.random.default_rng(10)
+    a = rng.normal(size=(5, 5))
+    symmetric = (a + a.T).astype(dtype)
+    stale = np.tril(symmetric) + np.triu(np.full((5, 5), 99.0, dtype=dtype), 1)
+    rows = rng.normal(size=(3, 5)).astype(dtype)
+    product = _rls._rows_times_symmetric(rows, stale)
+    assert product.dtype == dtype
+    np.testing.assert_allclose(product, rows @ symmetric, rtol=1e-12 if dtype == np.float64 else 1e-5)
+
+
+@pytest.mark.parametrize("cross_dtype", [None, "float64"])
+def test_a_woodbury_calls_cross_product_runs_in_its_cross_dtype(cross_dtype):
+    # X^T Y runs in cross_dtype, which defaults to the compute dtype (float32 here).
+    state, _ = _state("woodbury")
+    X, Y = _rows(11, 7)
+    updated = _rls.woodbury_update(state, X, Y, 1.0, compute_dtype="float32", cross_dtype=cross_dtype)
+    exact = X.T @ Y
+    single = (X.astype(np.float32).T @ Y.astype(np.float32)).astype(np.float64)
+    expected = exact if cross_dtype == "float64" else single
+    np.testing.assert_allclose(updated.cross - state.cross, expected, rtol=1e-12, atol=1e-13)
+    assert np.abs(single - exact).max() > 1e-9  # the two dtypes are told apart here

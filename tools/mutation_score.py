@@ -139,6 +139,9 @@ EQUIVALENT = [
      "off numpy they are one array: the mirrored copy costs time only"),
     ("sklearn_acil._rls", "woodbury_update", _replaced("X if eta == 1.0 else", "X if (eta == 1.0) and False else"),
      "the eta = 1 shortcut only skips multiplying by sqrt(1) = 1"),
+    ("sklearn_acil._rls", "woodbury_update", _replaced("if sparse.issparse(Y):", "if sparse.issparse(None):"),
+     "a sparse Y minus the dense Z W is the same dense residual, and X^T Y of a sparse Y is float64 anyway: "
+     "making Y dense first saves the sparse products' time"),
     ("sklearn_acil._mixture", "fit_partition", _same_without("n_init"),
      "n_init='auto' is KMeans' default"),
     ("sklearn_acil._targets", "mix_targets", _same_without("axis"),

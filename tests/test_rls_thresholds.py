@@ -80,6 +80,13 @@ def test_lower_solver_is_the_inverse_of_the_lower_factor_on_both_sides(explicit_
     np.testing.assert_allclose(result, expected, rtol=tolerance, atol=tolerance)
 
 
+def test_lower_solver_applies_the_factor_in_float64_by_default():
+    factor = np.linalg.cholesky(np.array([[4.0, 1.0, 0.5], [1.0, 3.0, 0.25], [0.5, 0.25, 2.0]]))
+    rhs = np.random.default_rng(12).normal(size=(3, 2))
+    expected = linalg.solve_triangular(factor, rhs, lower=True)
+    np.testing.assert_allclose(_rls._lower_solver(factor)(rhs), expected, rtol=1e-13, atol=1e-15)
+
+
 def test_lower_solver_never_inverts_a_singular_factor():
     # A Cholesky factor is never singular; if one were, the explicit inverse would be
     # garbage, so the solver falls back to the triangular solve, which says so.

@@ -90,10 +90,10 @@ def test_lower_solver_applies_the_factor_in_float64_by_default():
 def test_lower_solver_never_inverts_a_singular_factor():
     # A Cholesky factor is never singular; if one were, the explicit inverse would be
     # garbage, so the solver falls back to the triangular solve, which says so.
-    singular = np.array([[1.0, 0.0], [2.0, 0.0]])
-    solve = _rls._lower_solver(singular)
-    with pytest.raises(np.linalg.LinAlgError, match="singular"):
-        solve(np.ones((2, 1)))
+    for singular in (np.array([[0.0, 0.0], [2.0, 1.0]]), np.array([[1.0, 0.0], [2.0, 0.0]])):
+        solve = _rls._lower_solver(singular)
+        with pytest.raises(np.linalg.LinAlgError, match="singular"):
+            solve(np.ones((2, 1)))
 
 
 @pytest.mark.parametrize("form", ["cholesky", "woodbury"])

@@ -59,6 +59,8 @@ EQUIVALENT = [
     ("*", ".*", lambda r, a: re.sub(r"(precision|matrix|gram|capacitance)\.shape\[[01]\]", "S", r)
      == re.sub(r"(precision|matrix|gram|capacitance)\.shape\[[01]\]", "S", a),
      "shape[0] and shape[1] of a square d x d matrix are equal"),
+    ("sklearn_acil._rls", "_lower_solver", _replaced("factor.shape[0]", "factor.shape[1]"),
+     "the Cholesky factor of the B x B capacitance is square"),
     ("benchmarks.metrics", "_final_task_view", _replaced("a.shape[0]", "a.shape[1]"),
      "the matrix was checked square on the line before"),
     ("*", ".*", _replaced("reset=False", "reset=None"),

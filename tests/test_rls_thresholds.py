@@ -339,14 +339,24 @@ def test_rows_times_symmetric_reads_the_lower_triangle_in_the_rows_dtype(dtype):
     np.testing.assert_allclose(product, rows @ symmetric, rtol=1e-12 if dtype == np.float64 else 1e-5)
 
 
+@pytest.mark.parametrize("update", [_rls.woodbury_update, _rls.gram_update])
 @pytest.mark.parametrize("cross_dtype", [None, "float64"])
-def test_a_woodbury_calls_cross_product_runs_in_its_cross_dtype(cross_dtype):
+def test_a_calls_cross_product_runs_in_its_cross_dtype(update, cross_dtype):
     # X^T Y runs in cross_dtype, which defaults to the compute dtype (float32 here).
     state, _ = _state("woodbury")
     X, Y = _rows(11, 7)
-    updated = _rls.woodbury_update(state, X, Y, 1.0, compute_dtype="float32", cross_dtype=cross_dtype)
+    updated = update(state, X, Y, 1.0, compute_dtype="float32", cross_dtype=cross_dtype)
     exact = X.T @ Y
     single = (X.astype(np.float32).T @ Y.astype(np.float32)).astype(np.float64)
     expected = exact if cross_dtype == "float64" else single
     np.testing.assert_allclose(updated.cross - state.cross, expected, rtol=1e-12, atol=1e-13)
     assert np.abs(single - exact).max() > 1e-9  # the two dtypes are told apart here
+
+
+def test_replaced_keeps_what_it_is_not_given():
+    state, precision = _state("cholesky")
+    weights = np.linalg.solve(precision, state.cross)
+    ready = state.replaced(weights=weights)
+    moved = ready.replaced(cross=2 * state.cross)
+    assert moved.weights is weights and moved.precision is ready.precision
+    assert ready.replaced(weights=None).weights is weights

@@ -133,3 +133,12 @@ def test_predictive_variance_defaults_to_the_states_reg():
     expected = np.einsum("ij,ij->i", student, np.linalg.solve(precision, student.T).T)
     np.testing.assert_allclose(snapshot.predictive_variance(student, gamma), expected, rtol=1e-10)
     np.testing.assert_allclose(snapshot.predictive_variance(student, gamma, reg=0.3), expected, rtol=1e-10)
+
+
+def test_logit_weights_default_to_the_states_reg():
+    X, y = _stream(3)
+    snapshot = AnalyticClassifier(reg=0.2).fit(X, y)._snapshot
+    weights, scale = snapshot.logit_weights()
+    weights_at_reg, scale_at_reg = snapshot.logit_weights(0.2)
+    np.testing.assert_array_equal(scale, scale_at_reg)
+    assert all(np.array_equal(a, b) for a, b in zip(weights, weights_at_reg))

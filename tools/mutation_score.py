@@ -144,6 +144,12 @@ EQUIVALENT = [
     ("sklearn_acil._rls", "woodbury_update", _replaced("if sparse.issparse(Y):", "if sparse.issparse(None):"),
      "a sparse Y minus the dense Z W is the same dense residual, and X^T Y of a sparse Y is float64 anyway: "
      "making Y dense first saves the sparse products' time"),
+    ("sklearn_acil._state", "_column_norms", _replaced('"ij,ij->j"', '"IJ,IJ->J"'),
+     "einsum labels are letters of either case: the same contraction"),
+    ("sklearn_acil._state", "AnalyticState.logit_weights|AnalyticState._solvers",
+     lambda r, a: r.startswith("key = _cache_key(") and a.startswith("key = _cache_key(")
+     and re.search(r'_cache_key\((None|"XX\w+XX"|"[A-Z_]+"), reg\)', a) is not None,
+     "the cache key is written and read in this method only: under another name it is the same cache"),
     ("sklearn_acil._mixture", "fit_partition", _same_without("n_init"),
      "n_init='auto' is KMeans' default"),
     ("sklearn_acil._targets", "mix_targets", _same_without("axis"),

@@ -150,6 +150,11 @@ EQUIVALENT = [
      lambda r, a: r.startswith("key = _cache_key(") and a.startswith("key = _cache_key(")
      and re.search(r'_cache_key\((None|"XX\w+XX"|"[A-Z_]+"), reg\)', a) is not None,
      "the cache key is written and read in this method only: under another name it is the same cache"),
+    ("sklearn_acil._rls", "_mirror_lower", _replaced("range(0, size, block)", "range(0, size, )"),
+     "blocks that start at every row overlap, and each copies the same triangle entries: speed only"),
+    ("sklearn_acil._rls", "gram_update", _replaced("state.precision_lower if state.has_precision else",
+                                                   "state.precision_lower if (state.has_precision) and False else"),
+     "precision_of gives the full R, whose lower triangle (all the update reads) is precision_lower's: time only"),
     ("sklearn_acil._mixture", "fit_partition", _same_without("n_init"),
      "n_init='auto' is KMeans' default"),
     ("sklearn_acil._targets", "mix_targets", _same_without("axis"),

@@ -25,7 +25,8 @@ from mutmut.mutation.diff_apply import get_diff_for_mutant
 
 def _strip_keyword(line, keyword):
     """The line without ``keyword=...`` (up to the next comma or closing parenthesis)."""
-    return re.sub(rf",?\s*{keyword}=[^,)]*", "", line).replace(", )", ")").replace(",)", ")")
+    # \b: ``lower`` must not match the end of ``precision_lower=``.
+    return re.sub(rf",?\s*\b{keyword}=[^,)]*", "", line).replace(", )", ")").replace(",)", ")")
 
 
 def _same_without(keyword):
@@ -48,8 +49,9 @@ def _replaced(old, *new):
 EQUIVALENT = [
     ("*", ".*", _same_without("check_finite"),
      "check_finite only adds a NaN/inf scan; every input was validated finite before"),
-    ("*", ".*", _same_without("lower"),
-     "cho_factor returns its triangle flag and cho_solve uses it: either triangle solves the same system"),
+    # Not solve_triangular(..., lower=True) of _lower_solver: its default is lower=False.
+    ("*", ".*", lambda r, a: "lower=0" in r and _same_without("lower")(r, a),
+     "lower=0 is the default of scipy's BLAS and LAPACK wrappers (?syrk, ?symm, ?trtri, ?potrf, ?potrs)"),
     ("sklearn_acil._alignment", "_geometric_projection", _same_without("assume_a"),
      "a general LU solve of the SPD prototype Gram gives the Cholesky solve's answer to rounding"),
     ("sklearn_acil._rls", "woodbury_update", _same_without("assume_a"),
@@ -57,6 +59,8 @@ EQUIVALENT = [
     ("*", ".*", lambda r, a: re.sub(r"(precision|matrix|gram|capacitance)\.shape\[[01]\]", "S", r)
      == re.sub(r"(precision|matrix|gram|capacitance)\.shape\[[01]\]", "S", a),
      "shape[0] and shape[1] of a square d x d matrix are equal"),
+    ("sklearn_acil._rls", "_lower_solver", _replaced("factor.shape[0]", "factor.shape[1]"),
+     "the Cholesky factor of the B x B capacitance is square"),
     ("benchmarks.metrics", "_final_task_view", _replaced("a.shape[0]", "a.shape[1]"),
      "the matrix was checked square on the line before"),
     ("*", ".*", _replaced("reset=False", "reset=None"),
@@ -89,6 +93,68 @@ EQUIVALENT = [
      "the unit-weight shortcut only skips multiplying by sqrt(1) = 1: the weighted path returns the same rows"),
     ("sklearn_acil._rls", "weighted_rows", _replaced("sparse.issparse(Y)", "sparse.issparse(None)"),
      "a sparse one-hot Y times the root weights gives the same values through the dense branch"),
+    # Speed only. These functions choose how many BLAS threads run a product, and the
+    # Gram update's path (syrk of a copy, or numpy's X^T X plus R): tests/test_rls_thresholds.py
+    # runs every equivalence test through both sides of every threshold, so either choice
+    # gives the same numbers.
+    ("sklearn_acil._rls", "machine_has_idle_core|is_small_work|blas_threads|_OneBlasThread\\..*",
+     lambda r, a: True,
+     "chooses the BLAS thread count (and the Gram update's path, both tested equal): speed only"),
+    ("sklearn_acil._rls", ".*", lambda r, a: r.startswith("with blas_threads(") and a.startswith("with blas_threads("),
+     "the work size given to blas_threads only chooses the BLAS thread count: speed only"),
+    ("sklearn_acil._rls", "gram_update", lambda r, a: r.startswith(("flops = ", "if is_small_work(")),
+     "the work size only chooses the thread count and the Gram path, both tested equal: speed only"),
+    ("sklearn_acil._rls", "_lower_solver", _replaced("<= EXPLICIT_FACTOR_INVERSE_ROWS", "< EXPLICIT_FACTOR_INVERSE_ROWS"),
+     "the explicit inverse and the triangular solve are tested equal on both sides of the threshold: speed only"),
+    ("sklearn_acil._rls", "_mirror_lower", lambda r, a: r.startswith("def _mirror_lower(matrix, block=")
+     and a.startswith("def _mirror_lower(matrix, block="),
+     "the default block size of the triangle copy: any positive block copies the same triangle (tested for blocks around the sizes)"),
+    ("sklearn_acil._rls", "_strict_upper", lambda r, a: r.startswith("@functools.lru_cache("),
+     "the size of a cache of read-only masks: speed only"),
+    ("sklearn_acil._rls", "_plus_gram_of_rows", lambda r, a: _same_without("overwrite_c")(r, a)
+     or a == r.replace("overwrite_c=1", "overwrite_c=2"),
+     "c is this call's own copy: syrk writing into it or into a new array gives the same numbers"),
+    ("sklearn_acil._rls", "woodbury_update", lambda r, a: r.startswith("factor = cholesky(capacitance")
+     and _same_without("overwrite")(r, a.replace("overwrite=False", "").replace("overwrite=None", "")),
+     "the capacitance is a temporary of this call: factoring it in place or in a copy gives the same factor"),
+    ("sklearn_acil._rls", "_cho_solve_lower", lambda r, a: _same_without("clean")(r, a) or a == r.replace("clean=0", "clean=1"),
+     "dpotrs(lower=0) reads only the factor's upper triangle: zeroing the other one (clean) changes nothing it reads"),
+    ("sklearn_acil._state", "merged", lambda r, a: r.startswith('form = "woodbury" if solver == "woodbury" else "cholesky"')
+     and a.startswith('form = "woodbury" if solver == "woodbury" else ') and "cholesky" in a.lower(),
+     "merge_states only tests form == 'woodbury': any other value is the Cholesky form"),
+    ("sklearn_acil._state", "call_records", lambda r, a: r.startswith("table = np.column_stack(")
+     and a.startswith("table = np.column_stack(") and a.count("dtype=np.float64") == 1
+     and set(re.findall(r"dtype=([^,)]*)", a)) <= {"np.float64", "None"}
+     and _strip_keyword(r, "dtype") == _strip_keyword(a, "dtype"),
+     "column_stack promotes the real etas or fingerprints to the other column's float64: the same table"),
+    ("sklearn_acil._state", "call_records", _replaced("reshape(-1,", "reshape(-2,"),
+     "numpy's reshape infers the dimension given as any negative number, -2 as -1"),
+    ("sklearn_acil._state", "_logit_weights", _replaced("xp.where(total_mass > 0, total_mass, 1.0)",
+                                                        "xp.where(total_mass > 0, total_mass, 2.0)"),
+     "masses are non-negative: a class of total mass 0 has mass 0 in every component, and 0 / 2 = 0 / 1"),
+    ("sklearn_acil._state", "_read_only", _replaced('order="C"', 'order="c"'),
+     "numpy reads the memory order case-insensitively"),
+    ("sklearn_acil._rls", "woodbury_update", lambda r, a: r.startswith("inverse = state.inverse_lower if xp is np")
+     and a in (r.replace("xp is np and", "xp is not np and"),
+               r.replace("if xp is np and state.has_inverse else", "if (xp is np and state.has_inverse) and False else")),
+     "inverse_of gives the full K, whose lower triangle (all the numpy update reads) is inverse_lower's; "
+     "off numpy they are one array: the mirrored copy costs time only"),
+    ("sklearn_acil._rls", "woodbury_update", _replaced("X if eta == 1.0 else", "X if (eta == 1.0) and False else"),
+     "the eta = 1 shortcut only skips multiplying by sqrt(1) = 1"),
+    ("sklearn_acil._rls", "woodbury_update", _replaced("if sparse.issparse(Y):", "if sparse.issparse(None):"),
+     "a sparse Y minus the dense Z W is the same dense residual, and X^T Y of a sparse Y is float64 anyway: "
+     "making Y dense first saves the sparse products' time"),
+    ("sklearn_acil._state", "_column_norms", _replaced('"ij,ij->j"', '"IJ,IJ->J"'),
+     "einsum labels are letters of either case: the same contraction"),
+    ("sklearn_acil._state", "AnalyticState.logit_weights|AnalyticState._solvers",
+     lambda r, a: r.startswith("key = _cache_key(") and a.startswith("key = _cache_key(")
+     and re.search(r'_cache_key\((None|"XX\w+XX"|"[A-Z_]+"), reg\)', a) is not None,
+     "the cache key is written and read in this method only: under another name it is the same cache"),
+    ("sklearn_acil._rls", "_mirror_lower", _replaced("range(0, size, block)", "range(0, size, )"),
+     "blocks that start at every row overlap, and each copies the same triangle entries: speed only"),
+    ("sklearn_acil._rls", "gram_update", _replaced("state.precision_lower if state.has_precision else",
+                                                   "state.precision_lower if (state.has_precision) and False else"),
+     "precision_of gives the full R, whose lower triangle (all the update reads) is precision_lower's: time only"),
     ("sklearn_acil._mixture", "fit_partition", _same_without("n_init"),
      "n_init='auto' is KMeans' default"),
     ("sklearn_acil._targets", "mix_targets", _same_without("axis"),
@@ -138,11 +204,14 @@ def _changed_lines(diff):
 def equivalence_reason(mutant_name, diff):
     module, _, rest = mutant_name.partition(".x")
     rest = re.sub(r"__mutmut_\d+$", "", rest)
-    # mutmut names a function x_<name> and a method xǁ<class>ǁ<name>.
-    function = rest.split("ǁ")[-1] if "ǁ" in rest else rest[1:]
+    # mutmut names a function x_<name> and a method xǁ<class>ǁ<name>; a rule's function
+    # pattern matches <name>, or <class>.<name> for a method.
+    parts = rest.split("ǁ")
+    names = [parts[-1], f"{parts[1]}.{parts[2]}"] if len(parts) == 3 else [rest[1:]]
     removed, added = _changed_lines(diff)
     for rule_module, function_pattern, rule, reason in EQUIVALENT:
-        if _matches(rule_module, module) and _matches(function_pattern, function) and rule(removed, added):
+        if (_matches(rule_module, module) and any(_matches(function_pattern, n) for n in names)
+                and rule(removed, added)):
             return reason
     return None
 

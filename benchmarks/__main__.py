@@ -365,7 +365,9 @@ def _run_selected(args, selection, status, heatmap, progress):
         n_jobs=args.jobs,
         n_threads=args.threads,
     )
-    results = from_method_results(method_results, len(stream.tasks), stream.sessions, seeds)  # every view reads this
+    # Tables I-III hold the paper's methods only; the streaming family is Table IV's.
+    paper_results = [r for r in method_results if r.family in registry.PAPER_FAMILIES]
+    results = from_method_results(paper_results, len(stream.tasks), stream.sessions, seeds)  # every view reads this
     config = {
         "argv": sys.argv[1:],
         "quick": args.quick,
@@ -381,10 +383,22 @@ def _run_selected(args, selection, status, heatmap, progress):
         "baseline_epochs": registry.QUICK_EPOCHS if args.quick else "each baseline's default",
         "total_wall_time_s": time.perf_counter() - started,
     }
-    written = reports.write_reports(results, stream_info, config, args.out, heatmap=heatmap)
+    import pandas as pd
+
+    from . import place
+
+    unavailable = [
+        (r.row_id, r.error) for r in method_results if r.family == registry.STREAMING_FAMILY and r.status != "ok" and r.test_time == "none"
+    ]
+    extra = place.write_place_reports(method_results, stream, args.out, stream_info["headers"][-1].split()[0], unavailable)
+    written = reports.write_reports(results, stream_info, config, args.out, heatmap=heatmap, extra=extra)
     _print_tables(results, stream_info)
+    if extra[1]:
+        print("\nTable IV (place recognition), after the last task")
+        table4 = pd.DataFrame.from_records(extra[1]["table4"]["rows"]).drop(columns=["family"])
+        print(table4.round(2).to_string(index=False))
     print(f"\nTotal wall time {config['total_wall_time_s']:.1f} s. Reports in {args.out}/: {', '.join(p.name for p in written.values())}")
-    failed = list(results.rows.row_id[results.rows.status == "failed"])
+    failed = [r.row_id for r in method_results if r.status == "failed"]
     if failed:
         logger.error("Failed: %s", ", ".join(failed))
         status = 1

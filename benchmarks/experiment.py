@@ -77,7 +77,13 @@ def _run_one(method, rows, seed, stream, quick, projection_dim, n_threads, queue
         estimator = method.build(context)
         with limited_threads(n_threads):
             _warm_up(method.build(context), stream, predictors)
-            records = run_protocol(estimator, stream, predictors=predictors, final_only=final_only, progress=report)
+            if not method.in_place_table:
+                return "ok", run_protocol(estimator, stream, predictors=predictors, final_only=final_only, progress=report)
+            from . import place
+
+            tracker = place.StateTracker(estimator, stream, report)
+            records = run_protocol(estimator, stream, predictors=predictors, final_only=final_only, progress=tracker)
+            place.evaluate_run(estimator, method, rows, stream, records, tracker.sizes)
     except Exception as exc:  # one broken method must not lose the others' results
         return "failed", f"{type(exc).__name__}: {exc}", traceback.format_exc()
     return "ok", records

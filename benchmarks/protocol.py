@@ -54,6 +54,11 @@ class ClassIncrementalStream:
         The classes of each task.
     classes : ndarray
         Every class of the stream, declared on each ``partial_fit``.
+    train_positions : ndarray of shape (n_train, 2) or None
+        The ``x, y`` of each training row, when the data has positions (the
+        place-recognition table reads them; the protocol does not).
+    test_positions : dict of str -> ndarray of shape (n_rows, 2), or None
+        The same for each test session, rows in the order of ``tests``.
     """
 
     X_train: np.ndarray
@@ -61,6 +66,8 @@ class ClassIncrementalStream:
     tests: dict
     tasks: list
     classes: np.ndarray = field(default=None)
+    train_positions: np.ndarray = field(default=None)
+    test_positions: dict = field(default=None)
 
     def __post_init__(self):
         if self.classes is None:
@@ -69,6 +76,15 @@ class ClassIncrementalStream:
     @property
     def sessions(self):
         return list(self.tests)
+
+    @property
+    def has_positions(self):
+        """Whether every training and test row has a finite position."""
+        return self.train_positions is not None and self.test_positions is not None
+
+    def streamed_order(self):
+        """Indices of the training rows in the order `run_protocol` streams them (task by task)."""
+        return np.concatenate([np.flatnonzero(self.task_rows(t)) for t in range(len(self.tasks))])
 
     def task_rows(self, t):
         """Boolean mask of the training rows of task ``t``."""
@@ -88,6 +104,10 @@ def stream_from_bunch(bunch, n_tasks=None):
     of a frame without that column, keep the Bunch's order). Tasks are the classes
     of the training rows cut into ``n_tasks`` in label order; None takes the
     Bunch's own ``task_classes`` when it has them, else 10 tasks.
+
+    Positions (the frame's ``x`` and ``y``) are carried when every training and
+    test row has finite ones; otherwise (the digits have none) the stream has no
+    positions.
     """
     frame = bunch.frame
     X = np.asarray(bunch.data)
@@ -98,18 +118,36 @@ def stream_from_bunch(bunch, n_tasks=None):
     if not train.any():
         raise ValueError(f"No training rows: session {bunch.train_session!r} has no split == 'train' rows.")
     timestamp = frame["timestamp"].to_numpy() if "timestamp" in frame else np.zeros(len(frame))
-    tests = {}
+    positions = _positions(frame)
+    tests, test_positions = {}, {}
     for name in bunch.test_sessions:
         rows = np.flatnonzero((session == str(name)) & (split == "test"))
         if not rows.size:
             raise ValueError(f"Test session {name!r} has no split == 'test' rows.")
         rows = rows[np.argsort(timestamp[rows], kind="stable")]
         tests[str(name)] = (X[rows], y[rows])
+        if positions is not None:
+            test_positions[str(name)] = positions[rows]
     if n_tasks is None and "task_classes" in bunch:
         tasks = [np.asarray(t) for t in bunch.task_classes]
     else:
         tasks = split_tasks(y[train], 10 if n_tasks is None else n_tasks)
-    return ClassIncrementalStream(X[train], y[train], tests, tasks)
+    used = train | np.isin(session, [str(name) for name in bunch.test_sessions]) & (split == "test")
+    if positions is None or not np.isfinite(positions[used]).all():
+        return ClassIncrementalStream(X[train], y[train], tests, tasks)
+    return ClassIncrementalStream(
+        X[train], y[train], tests, tasks, train_positions=positions[train], test_positions=test_positions
+    )
+
+
+def _positions(frame):
+    """The frame's ``x, y`` columns as an (n, 2) float array, or None without them."""
+    if "x" not in frame or "y" not in frame:
+        return None
+    try:
+        return frame[["x", "y"]].to_numpy(dtype=float)
+    except (TypeError, ValueError):  # non-numeric positions: treated as none
+        return None
 
 
 @dataclass
@@ -129,6 +167,11 @@ class RunRecord:
     fit_time: float
     predict_time: float
     peak_memory: int
+    #: What the place-recognition table needs of this evaluation after the last task
+    #: (`benchmarks.place.evaluate`), or None when the run is not in that table.
+    place: dict = None
+    #: ``[(frames streamed, state bytes)]`` after each task when the run measured it.
+    state_bytes: list = None
 
     @property
     def wall_time(self):

@@ -28,6 +28,9 @@ from dataclasses import dataclass, field
 
 __all__ = [
     "DA_MODES",
+    "PAPER_FAMILIES",
+    "PLACE_TEST_TIME_MODES",
+    "STREAMING_FAMILY",
     "DDA_MODE",
     "TEST_TIME_MODES",
     "VARIANT_ROWS",
@@ -57,6 +60,13 @@ _DA_ALIASES = {"No DA": "", "Vanilla DA": "vanilla-da", "Analytic A-DDA": "a-dda
 
 #: Test-time alignment of Table III, i.e. ``SessionAligner`` bypassed or in one of its modes.
 TEST_TIME_MODES = ("none", "session", "causal")
+#: The test-time modes of the place-recognition table (Table IV).
+PLACE_TEST_TIME_MODES = ("none", "session")
+#: Families whose rows fill the paper's Tables I-III; the ``"streaming"`` family
+#: (retrieval, streaming classifiers, the recommended place recognizer) is reported
+#: in Table IV only, so that Tables I-III stay the paper's.
+PAPER_FAMILIES = ("baseline", "reference", "variant")
+STREAMING_FAMILY = "streaming"
 
 #: Variant name of ``sklearn_acil.make_variant`` -> row name of the paper's tables.
 VARIANT_ROWS = {
@@ -175,8 +185,9 @@ class Method:
         Table row names (as in the paper) evaluated from one training run.
     da_mode : str
         One of `DA_MODES`, or `DDA_MODE`.
-    family : {"baseline", "reference", "variant"}
-        Section of Table I; only variants in `DA_MODES` enter Table II.
+    family : {"baseline", "reference", "variant", "streaming"}
+        Section of Table I; only variants in `DA_MODES` enter Table II;
+        ``"streaming"`` methods enter none of Tables I-III, only Table IV.
     build : callable
         ``build(context: BuildContext) -> estimator`` with ``partial_fit(X, y,
         classes=...)`` and ``predict``.
@@ -201,6 +212,9 @@ class Method:
     modules : tuple of str
         Top-level modules the method needs (``torch``, ``skorch``), which
         `missing_modules` looks for without importing them (``--list``).
+    every_task : bool, default=True
+        Evaluate after every task; False evaluates after the last task only
+        (the ``"streaming"`` family, which only the place-recognition table reports).
     """
 
     rows: tuple
@@ -212,6 +226,7 @@ class Method:
     requires: object = None
     test_time: tuple = ()
     modules: tuple = ()
+    every_task: bool = True
 
     @property
     def unavailable(self):
@@ -253,8 +268,20 @@ class Method:
         return evaluations
 
     def final_evaluations(self, rows):
-        """The keys of `evaluations` made after the last task only: the test-time aligned ones."""
-        return {(row, mode) for row in rows for mode in self.test_time_modes if mode != "none"}
+        """The keys of `evaluations` made after the last task only: the test-time aligned ones
+        (all of them when the method is not evaluated after every task)."""
+        return {(row, mode) for row in rows for mode in self.test_time_modes if mode != "none" or not self.every_task}
+
+    @property
+    def in_paper_tables(self):
+        """Whether the method's rows belong in Tables I-III (the paper's methods and the ACIL reference)."""
+        return self.family in PAPER_FAMILIES
+
+    @property
+    def in_place_table(self):
+        """Whether the run gets the place-recognition table (Table IV): every method trained
+        without training-time DA whose first step is a ``SessionAligner``."""
+        return self.da_mode == "No DA" and all(mode in self.test_time_modes for mode in PLACE_TEST_TIME_MODES)
 
 
 def _predict(estimator, X):
@@ -473,6 +500,102 @@ def _requires_torch():
 
 _BASELINE_MODULES = ("torch", "skorch")
 
+#: Width of RanPAC's random ReLU layer. The paper uses M = 10,000; its Gram matrix
+#: (800 MB) and the M^3 solve do not fit the default run's budget on two cores,
+#: so the benchmark uses 2,048 (a budget choice, not tuned to the result).
+RANPAC_COMPONENTS = 2048
+
+#: kNN's ``n_neighbors`` of each head of one retrieval run: the database is the same,
+#: only the vote of ``predict`` differs.
+KNN_HEADS = (1, 10)
+
+
+def _streaming_builder(class_name, params=(), project=True, seeded=False):
+    """A ``baselines`` streaming learner behind a ``SessionAligner``, on the baselines' rows
+    (JL-projected like every neural baseline) or, with ``project=False``, on the rows as given."""
+
+    def build(context):
+        import baselines
+
+        extra = {"random_state": context.random_state} if seeded else {}
+        learner = getattr(baselines, class_name)(**dict(params), **extra)
+        projection = context.projection() if project else None
+        steps = (learner,) if projection is None else (projection, learner)
+        return _with_session_aligner(PLACE_TEST_TIME_MODES, *steps)
+
+    return build
+
+
+def _recognizer_builder(context):
+    import sklearn_acil
+
+    return sklearn_acil.make_place_recognizer(random_state=context.random_state)
+
+
+def _requires_recognizer():
+    import sklearn_acil
+
+    if not hasattr(sklearn_acil, "make_place_recognizer"):
+        return "sklearn_acil has no make_place_recognizer (not in this installation)"
+    return None
+
+
+def _knn_method(suffix, project, alias):
+    rows = {f"kNN retrieval k={k}{suffix}": (f"knn-{k}{alias}", f"knn{alias}") for k in KNN_HEADS}
+    return Method(
+        rows=tuple(rows),
+        da_mode="No DA",
+        family=STREAMING_FAMILY,
+        build=_streaming_builder("KNNRetrieval", {"n_neighbors": KNN_HEADS[0], "metric": "cosine"}, project=project),
+        heads={row: {"n_neighbors": k} for row, k in zip(rows, KNN_HEADS)},
+        aliases=rows,
+        requires=_requires_baseline("KNNRetrieval"),
+        test_time=PLACE_TEST_TIME_MODES,
+        every_task=False,
+    )
+
+
+def streaming_methods():
+    """The ``"streaming"`` family: retrieval, streaming classifiers and the analytic place recognizer.
+
+    Each is behind a ``SessionAligner`` like every Table III method and is evaluated
+    after the last task only, without and with each test session aligned: Table IV
+    reports them, Tables I-III do not. kNN runs twice: on the rows every baseline
+    gets (JL-projected when the data is wider than the projection) and on the rows
+    as given (the full descriptors); the recognizer takes the rows as given.
+    """
+    methods = [_knn_method("", True, ""), _knn_method(" (unprojected)", False, "-full")]
+    for row, class_name, alias, params, seeded in (
+        ("Nearest class mean", "NearestClassMean", "ncm", {"metric": "cosine"}, False),
+        ("Streaming LDA", "StreamingLDA", "slda", {"shrinkage": 1e-4}, False),
+        ("RanPAC", "RanPAC", "ranpac", {"n_components": RANPAC_COMPONENTS}, True),
+    ):
+        methods.append(
+            Method(
+                rows=(row,),
+                da_mode="No DA",
+                family=STREAMING_FAMILY,
+                build=_streaming_builder(class_name, params, seeded=seeded),
+                aliases={row: (alias, class_name.lower())},
+                requires=_requires_baseline(class_name),
+                test_time=PLACE_TEST_TIME_MODES,
+                every_task=False,
+            )
+        )
+    methods.append(
+        Method(
+            rows=("Analytic place recognizer",),
+            da_mode="No DA",
+            family=STREAMING_FAMILY,
+            build=_recognizer_builder,
+            aliases={"Analytic place recognizer": ("analytic-vpr", "make_place_recognizer")},
+            requires=_requires_recognizer,
+            test_time=PLACE_TEST_TIME_MODES,
+            every_task=False,
+        )
+    )
+    return methods
+
 
 def missing_modules(method):
     """The modules of ``method.modules`` that are not installed, found without importing anything."""
@@ -540,16 +663,18 @@ def default_registry():
                     test_time=test_time,
                 )
             )
-    return methods
+    return methods + streaming_methods()
 
 
 _GROUPS = {
     "all": lambda method: True,
     "analytic": lambda method: method.family in ("variant", "reference"),
     "baselines": lambda method: method.family == "baseline",
-    "table1": lambda method: method.da_mode == "No DA",
+    "table1": lambda method: method.in_paper_tables and method.da_mode == "No DA",
     "table2": lambda method: method.family == "variant" and method.da_mode in DA_MODES,
-    "table3": lambda method: bool(method.test_time),
+    "table3": lambda method: method.in_paper_tables and bool(method.test_time),
+    "streaming": lambda method: method.family == STREAMING_FAMILY,
+    "table4": lambda method: method.in_place_table,
 }
 
 

@@ -28,7 +28,7 @@ def heatmap_row(results, wanted=None):
     return ok[0] if ok else None
 
 
-def write_reports(results, stream_info, config, out_dir, heatmap=None):
+def write_reports(results, stream_info, config, out_dir, heatmap=None, extra=None):
     """Write CSV, Markdown, PNG and ``results.json`` files into ``out_dir``.
 
     Parameters
@@ -42,6 +42,9 @@ def write_reports(results, stream_info, config, out_dir, heatmap=None):
     out_dir : path-like
     heatmap : str, default=None
         Row id of the accuracy-matrix plot (see `heatmap_row`).
+    extra : (dict, dict, list of str), default=None
+        Reports written by another module (`place.write_place_reports`): its files
+        by kind, its ``results.json`` entries and the lines appended to ``report.md``.
 
     Returns
     -------
@@ -66,9 +69,9 @@ def write_reports(results, stream_info, config, out_dir, heatmap=None):
             save_csv(f"{name}_spread", build(results, spread=True))
     save_csv("sessions", tables.session_table(results))
     save_csv("summary", tables.summary_table(results))
-    (out / "report.md").write_text(
-        tables.markdown_report(results, stream_info, tables.load_paper_tables()), encoding="utf-8"
-    )
+    extra_files, extra_payload, extra_lines = extra if extra is not None else ({}, {}, [])
+    report = tables.markdown_report(results, stream_info, tables.load_paper_tables())
+    (out / "report.md").write_text("\n".join([report, *extra_lines]), encoding="utf-8")
     written["report"] = out / "report.md"
     for name, path in (
         ("all_accuracy_png", plots.plot_all_accuracy(results, out / "all_accuracy.png")),
@@ -80,7 +83,8 @@ def write_reports(results, stream_info, config, out_dir, heatmap=None):
     chosen = heatmap_row(results, heatmap)
     if chosen is not None:
         written["accuracy_matrix_png"] = plots.plot_accuracy_matrix(results, chosen, out / "accuracy_matrix.png")
-    payload = record.results_payload(results, stream_info, config)
+    written.update(extra_files)
+    payload = record.results_payload(results, stream_info, config) | extra_payload
     payload["files"] = {k: v.name for k, v in written.items()}
     (out / "results.json").write_text(record.to_json(payload), encoding="utf-8")
     written["results"] = out / "results.json"

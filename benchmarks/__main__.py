@@ -8,11 +8,12 @@ Usage::
     python -m benchmarks conformance [...]
     python -m benchmarks extract IMAGES_DIR OUT [...]
     python -m benchmarks posterior [...]
+    python -m benchmarks place-cost [...]
 
 ``run`` is the default command. Each command has its own ``--help``; the commands
 other than ``run`` live in their own modules (``benchmarks.speed``,
 ``benchmarks.dask_speed``, ``benchmarks.conformance``, ``benchmarks.extract``,
-``benchmarks.posterior``), which
+``benchmarks.posterior``, ``benchmarks.place_cost``), which
 also run as ``python -m benchmarks.<module>``.
 
 The exit status of ``run`` is 0 when everything asked for ran, 1 when a method
@@ -50,6 +51,7 @@ COMMANDS = {
     "conformance": ("sklearn's check_estimator on every public estimator", "benchmarks.conformance"),
     "extract": ("a feature table from an image folder and a torch backbone", "benchmarks.extract"),
     "posterior": ("unlearning, novelty scores and reg chosen after the stream", "benchmarks.posterior"),
+    "place-cost": ("update rows/s, query time and memory of place recognizers as the map grows", "benchmarks.place_cost"),
 }
 
 

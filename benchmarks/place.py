@@ -227,11 +227,14 @@ def has_match(stream, radius=RADIUS):
     labels, positions, _ = _queries(stream)
     if positions is None:
         return np.isin(labels, np.unique(stream.y_train))
+    from sklearn_acil.metrics import localization_error
+
     _, centroids = place_centroids(stream.train_positions, stream.y_train)
     near = np.zeros(labels.size, dtype=bool)
     for points in (np.asarray(centroids), stream.train_positions):
-        distance, _ = KDTree(points).query(positions, k=1)
-        near |= distance[:, 0] <= radius
+        _, nearest = KDTree(points).query(positions, k=1)
+        # the distance as `_correct` computes it, so that a right answer always has a match
+        near |= localization_error(positions, points[nearest[:, 0]]) <= radius
     return near
 
 

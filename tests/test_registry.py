@@ -25,12 +25,12 @@ def _method(methods, row, da_mode="No DA"):
 
 def test_table3_runs_and_their_modes():
     methods = registry.default_registry()
-    with_modes = [m.row_id(row) for m in methods if m.test_time for row in m.rows]
+    with_modes = [m.row_id(row) for m in methods if m.test_time and m.in_paper_tables for row in m.rows]
     # every baseline, the reference, the eight variants without DA, SLAM in every training-time DA
     assert len(with_modes) == 9 + 1 + 8 + 3
     assert {"SLAM (Full, Proposed) [Vanilla DA]", "SLAM (Full, Proposed) [Analytic A-DDA]"} <= set(with_modes)
     assert f"SLAM (Full, Proposed) [{registry.DDA_MODE}]" in with_modes
-    assert all(m.test_time == registry.TEST_TIME_MODES for m in methods if m.test_time)
+    assert all(m.test_time == registry.TEST_TIME_MODES for m in methods if m.test_time and m.in_paper_tables)
     assert not _method(methods, "HACIL", "Vanilla DA").test_time
     clslam = _method(methods, "CL-SLAM (Expert)")
     assert set(clslam.evaluations(clslam.rows)) == {

@@ -9,7 +9,8 @@ last task, without alignment and with each test session aligned
 - a classifier's N best candidates are its N highest ``predict_proba`` places,
   each located at its place centroid (the mean position of that place's training
   frames, `sklearn_acil.metrics.place_centroids`); its confidence is the top
-  probability (max-softmax);
+  probability (max-softmax), or for a classifier without probabilities (nearest
+  class mean) its top ``decision_function`` score (cosine similarity to the mean);
 - a retrieval method (one with ``kneighbors``) ranks the stored training frames,
   each at its own position; its confidence is the cosine similarity of the
   nearest frame (1 - cosine distance). ``k`` only changes the vote of
@@ -135,6 +136,19 @@ def _lookup(final, stream):
     return classes, positions
 
 
+def _class_scores(classifier, X):
+    """(n_rows, n_classes) scores whose row maximum is the classifier's confidence.
+
+    ``predict_proba`` when the classifier has one (max-softmax); otherwise its
+    ``decision_function`` (nearest class mean: the cosine similarity to the class
+    mean), a two-class one given as ``[0, score]`` so that the ranking is the same.
+    """
+    if hasattr(classifier, "predict_proba"):
+        return np.asarray(classifier.predict_proba(X), dtype=float)
+    scores = np.asarray(classifier.decision_function(X), dtype=float)
+    return np.column_stack([np.zeros_like(scores), scores]) if scores.ndim == 1 else scores
+
+
 def evaluate(estimator, method, row, mode, stream, n=max(RECALL_N)):
     """Top-``n`` candidates and top-1 confidence of one Table IV evaluation of a fitted run.
 
@@ -172,10 +186,10 @@ def evaluate(estimator, method, row, mode, stream, n=max(RECALL_N)):
             distance, index = final.kneighbors(features, n_neighbors=min(n, stream.y_train.size), return_distance=True)
             top, score = index, 1.0 - distance[:, 0]
         else:
-            proba = np.asarray(rest.predict_proba(X_in))
-            # stable: equal probabilities keep the order of classes_
-            top = np.argsort(-proba, axis=1, kind="stable")[:, :n]
-            score = np.take_along_axis(proba, top[:, :1], axis=1)[:, 0]
+            scores = _class_scores(rest, X_in)
+            # stable: equal scores keep the order of classes_
+            top = np.argsort(-scores, axis=1, kind="stable")[:, :n]
+            score = np.take_along_axis(scores, top[:, :1], axis=1)[:, 0]
         elapsed += time.perf_counter() - started
         candidates.append(np.asarray(top, dtype=np.int64))
         confidence.append(np.asarray(score, dtype=float))
@@ -414,7 +428,9 @@ def _figure_rows(table):
     wanted = [PROPOSED_ROW, VARIANT_ROWS["vanilla"], REFERENCE_ROW, _best_neural(table)]
     wanted += list(table[table.family == "streaming"].method.unique())
     present = set(table.method)
-    return [m for m in dict.fromkeys(wanted) if m is not None and m in present]
+    # kNN's k > 1 heads share the k = 1 ranking: their curves would hide under it
+    shared = {m for m in present if m.startswith("kNN retrieval k=") and not m.startswith("kNN retrieval k=1")}
+    return [m for m in dict.fromkeys(wanted) if m is not None and m in present - shared]
 
 
 def _places_by_row(method_results):
@@ -558,7 +574,7 @@ def markdown_section(table, memory, crossings, stream, last, unavailable=()):
             "place centroids (mean position of the place's training frames), kNN's the N nearest stored frames at "
             "their own positions. Errors: distance from the query to its top-1 answer (median, 90th percentile; "
             f"`within 25` equals R@1 by definition). AUPRC and R@100P: accepting the top-1 answer when its confidence "
-            f"(max-softmax for classifiers, cosine similarity of the nearest frame for kNN) passes a threshold; right = "
+            f"(max-softmax for classifiers, cosine similarity to the nearest class mean for NCM, to the nearest frame for kNN) passes a threshold; right = "
             f"within {RADIUS:g} m; a query has a match when a learned place's centroid or a stored training frame lies "
             f"within {RADIUS:g} m of it; recall counts accepted right answers among those queries.",
             "",
@@ -566,7 +582,7 @@ def markdown_section(table, memory, crossings, stream, last, unavailable=()):
     else:
         lines += [
             "This data has no positions: the geographic columns (Recall@N, localization errors and shares) are left "
-            "out. AUPRC and R@100P accept the top-1 answer by its confidence (max-softmax; cosine similarity of the "
+            "out. AUPRC and R@100P accept the top-1 answer by its confidence (max-softmax; cosine similarity to the class mean for NCM, to the "
             "nearest frame for kNN) and count it right when its class is the query's; a query has a match when its "
             "class was learned.",
             "",

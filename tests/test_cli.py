@@ -213,7 +213,7 @@ def test_selection_by_group_alias_and_qualified_name():
     (method, rows), = registry.select_rows(methods, ["clslam-generalizer"])
     assert rows == ("CL-SLAM (Generalizer)",)
     table1 = [rid for m, rows in registry.select_rows(methods, ["table1"]) for rid in map(m.row_id, rows)]
-    assert table1 == [rid for m in methods if m.da_mode == "No DA" for rid in m.row_ids]
+    assert table1 == [rid for m in methods if m.da_mode == "No DA" and m.in_paper_tables for rid in m.row_ids]
 
 
 def test_registry_order_is_the_papers():

@@ -45,7 +45,8 @@ def test_table4_has_every_row_without_and_with_alignment(quick_run):
     expected = {"ACIL (original, one-hot)", "SLAM (Full, Proposed)", "Vanilla", *STREAMING}
     expected |= {"kNN retrieval k=1 (unprojected)", "kNN retrieval k=10 (unprojected)"}
     assert set(table.method) == expected
-    assert table.groupby("method").test_time.apply(sorted).map(tuple).eq(("none", "session")).all()
+    modes = table.groupby("method").test_time.apply(lambda modes: tuple(sorted(modes)))
+    assert set(modes) == {("none", "session")}
     for column in ("recall_at_1", "recall_at_20", "median_error", "p90_error", "within_25", "auprc", "recall_at_100p"):
         assert table[column].notna().all(), column
     # Recall@N grows with N, and the share within the radius is Recall@1 by definition.

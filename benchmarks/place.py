@@ -447,6 +447,8 @@ def plot_recall_curves(method_results, stream, table, path):
     plt = _matplotlib()
     places = _places_by_row(method_results)
     rows = _figure_rows(table)
+    if not rows:
+        return None
     n_max = max(RECALL_N)
     fig, axes = plt.subplots(1, len(PLACE_TEST_TIME_MODES), figsize=(12, 4.6), sharey=True)
     for ax, mode in zip(np.atleast_1d(axes), PLACE_TEST_TIME_MODES):
@@ -480,6 +482,8 @@ def plot_precision_recall(method_results, stream, table, path):
     places = _places_by_row(method_results)
     rows = [PROPOSED_ROW, _best_neural(table), "kNN retrieval k=1", "kNN retrieval k=1 (unprojected)"]
     rows = [r for r in dict.fromkeys(rows) if r is not None and r in set(table.method)]
+    if not rows:
+        return None
     plt = _matplotlib()
     fig, axes = plt.subplots(1, len(PLACE_TEST_TIME_MODES), figsize=(11, 4.4), sharey=True)
     for ax, mode in zip(np.atleast_1d(axes), PLACE_TEST_TIME_MODES):

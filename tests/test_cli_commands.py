@@ -32,12 +32,12 @@ def no_training(monkeypatch):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--methods", "slma"], "--methods: unknown method 'slma'. Did you mean 'slam'"),
+        (["--methods", "slma"], "--methods: unknown method 'slma'. Did you mean 'slda' or 'slam'"),
         (["--methods", "SLAM (Full Proposed)"], "Did you mean 'SLAM (Full, Proposed)'"),
         (["--methods", "lwf,hacil[vanila-da]"], "unknown method 'hacil[vanila-da]'. Did you mean 'hacil[vanilla-da]'"),
         (["--methods", ""], "--methods names no method"),
         (["--methods", " , "], "--methods names no method"),
-        (["--heatmap", "slma"], "--heatmap: unknown method 'slma'. Did you mean 'slam'"),
+        (["--heatmap", "slma"], "--heatmap: unknown method 'slma'. Did you mean 'slda' or 'slam'"),
         (["--heatmap", "clslam"], "--heatmap takes one row; 'clslam' names 2: CL-SLAM (Expert), CL-SLAM (Generalizer)"),
         (["--heatmap", "table2"], "--heatmap takes one row; 'table2' names 24"),
         (["--methods", "acil", "--heatmap", "slam"], "--heatmap 'slam' is 'SLAM (Full, Proposed)', which --methods does not run"),

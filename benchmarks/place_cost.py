@@ -10,19 +10,19 @@ each behind the ``SessionAligner`` it has in Table IV. At each stream length of
 ``--checkpoints`` (past the data's length the frames are streamed again, which
 costs what new frames would) it measures, on one thread:
 
-- update rows/s of one ``partial_fit`` of B = 2048 and of B = 32 frames, each on a
-  copy of the learner at that length (best of ``--repeats``: the fastest turn is the
-  least disturbed by other work on a shared machine);
 - query time per 1,000 frames of ``predict`` on the first test session (best of
-  ``--repeats``);
-- state MB: the pickled size of the learner (`place.state_bytes`).
+  ``--repeats``: the fastest turn is the least disturbed by other work on a shared
+  machine);
+- state MB: the pickled size of the learner (`place.state_bytes`);
+- update rows/s of one ``partial_fit`` of B = 2048 and of B = 32 frames on the
+  learner itself (best of ``--repeats``); these rows join the stream, so the next
+  length is reached sooner.
 
 It is a sub-command, not part of the default run: the B = 2048 copies of a large
 analytic state at several lengths cost more than the budget of ``python -m benchmarks``.
 """
 
 import argparse
-import copy
 import logging
 import sys
 import time
@@ -77,25 +77,20 @@ def _best(function, repeats):
     return min(times)
 
 
-def _update_seconds(learner, X, y, classes, repeats):
-    """Best time of one ``partial_fit`` of ``X`` on a fresh copy of ``learner`` (the copy is not timed)."""
-    times = []
-    for _ in range(repeats):
-        probe = copy.deepcopy(learner)
-        started = time.perf_counter()
-        probe.partial_fit(X, y, classes=classes)
-        times.append(time.perf_counter() - started)
-    return min(times)
-
-
 def measure(stream, checkpoints, repeats=3, names=None):
-    """One line per learner and stream length: update rows/s at each B, query s / 1000 frames, state MB.
+    """One line per learner and stream length: query s / 1000 frames, state MB, update rows/s at each B.
+
+    At each length the query time and the state are measured first, then
+    ``repeats`` updates of each B are timed on the learner itself (a copy would
+    hide or add costs: kNN's database buffer, trimmed by pickling, would be grown
+    again by the first update), so the timed updates' rows join the stream.
 
     Returns
     -------
     list of dict
-        ``learner, frames, rows_per_s_B2048, rows_per_s_B32, query_s_per_1000, state_mb``,
-        or ``learner, status`` with the reason for a learner that cannot run here.
+        ``learner, status, frames, query_s_per_1000, state_mb, rows_per_s_B2048,
+        rows_per_s_B32``, or ``learner, status`` with the reason for a learner that
+        cannot run here.
     """
     from .place import state_bytes
 
@@ -113,13 +108,18 @@ def measure(stream, checkpoints, repeats=3, names=None):
                 X, y = _rows(stream, streamed, min(BATCHES[0], frames - streamed))
                 learner.partial_fit(X, y, classes=stream.classes)
                 streamed += y.size
-            line = {"learner": name, "frames": frames, "status": "ok"}
-            for batch in BATCHES:
-                X, y = _rows(stream, streamed, batch)
-                line[f"rows_per_s_B{batch}"] = batch / _update_seconds(learner, X, y, stream.classes, repeats)
-            seconds = _best(lambda: learner.predict(X_query), repeats)
-            line["query_s_per_1000"] = 1000 * seconds / X_query.shape[0]
+            line = {"learner": name, "status": "ok", "frames": streamed}
+            line["query_s_per_1000"] = 1000 * _best(lambda: learner.predict(X_query), repeats) / X_query.shape[0]
             line["state_mb"] = state_bytes(learner) / 2**20
+            for batch in BATCHES:
+                times = []
+                for _ in range(repeats):
+                    X, y = _rows(stream, streamed, batch)
+                    started = time.perf_counter()
+                    learner.partial_fit(X, y, classes=stream.classes)
+                    times.append(time.perf_counter() - started)
+                    streamed += batch
+                line[f"rows_per_s_B{batch}"] = batch / min(times)
             lines.append(line)
             logger.info("%s at %d frames: %s", name, frames, {k: round(v, 3) for k, v in line.items() if isinstance(v, float)})
     return lines
@@ -134,7 +134,7 @@ def build_parser():
     parser.add_argument(
         "--checkpoints",
         default=None,
-        help="comma-separated stream lengths in frames (default 1875,3750,7500,15000,30000; --quick: 256,512,1024)",
+        help="comma-separated stream lengths in frames (default 2000,8000,15000,30000; --quick: 256,1024)",
     )
     parser.add_argument("--repeats", type=int, default=3, help="timed repeats of each measurement, the best kept (default 3)")
     parser.add_argument("--out", default="results", metavar="DIR", help="directory of place_cost.csv and place_cost.md")
@@ -143,7 +143,7 @@ def build_parser():
 
 def _checkpoints(text, quick):
     if text is None:
-        return (256, 512, 1024) if quick else (1875, 3750, 7500, 15000, 30000)
+        return (256, 1024) if quick else (2000, 8000, 15000, 30000)
     try:
         values = tuple(int(v) for v in text.split(",") if v.strip())
     except ValueError:
@@ -176,6 +176,8 @@ def main(argv=None):
     with limited_threads(1):
         lines = measure(stream, checkpoints, args.repeats)
     table = pd.DataFrame.from_records(lines)
+    if "frames" in table:
+        table["frames"] = table["frames"].astype("Int64")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     table.round(4).to_csv(out / "place_cost.csv", index=False)
@@ -186,8 +188,8 @@ def main(argv=None):
             "",
             f"Data: `make_lifelong_vpr({call})`, {stream.y_train.size} training frames x {stream.X_train.shape[1]} "
             f"features, streamed in task order (again from the start past {stream.y_train.size}). One thread; best of "
-            f"{args.repeats} turns; update = one `partial_fit` of B frames on a copy of the learner at that length; "
-            f"query = `predict` of the {_query_size(stream)} frames of test session {stream.sessions[0]}, per 1,000; "
+            f"{args.repeats} turns; update = one `partial_fit` of B frames on the learner at that length (the timed "
+            f"updates' rows join the stream); query = `predict` of the {_query_size(stream)} frames of test session {stream.sessions[0]}, per 1,000; "
             "state = pickled learner. Measured on a shared machine: noisy.",
             "",
             table.to_markdown(index=False, floatfmt=".4g"),

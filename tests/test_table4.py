@@ -201,6 +201,6 @@ def test_place_cost_command_quick(tmp_path):
     assert cost_main(["--quick", "--repeats", "1", "--checkpoints", "128,256", "--out", str(tmp_path)]) == 0
     table = pd.read_csv(tmp_path / "place_cost.csv")
     acil = table[table.learner.str.startswith("ACIL")]
-    assert list(acil.frames) == [128, 256] and (acil.rows_per_s_B32 > 0).all() and (acil.state_mb > 0).all()
+    assert list(acil.frames) == [128, 128 + 2048 + 32] and (acil.rows_per_s_B32 > 0).all() and (acil.state_mb > 0).all()
     knn = table[table.learner == "kNN sklearn brute (unprojected)"]
     assert (knn.state_mb.diff().dropna() > 0).all()

@@ -31,6 +31,7 @@ from sklearn_acil import (
     DisentangledDomainAdapter,
     GMMACILClassifier,
     HACILClassifier,
+    HashedSubclassClassifier,
     MomentAligner,
     SLAMClassifier,
     SessionAligner,
@@ -38,6 +39,7 @@ from sklearn_acil import (
     TaskSpecialistTeacher,
     UACILClassifier,
     make_incremental_pipeline,
+    make_place_recognizer,
 )
 
 from _check_instances import (
@@ -90,10 +92,17 @@ CORE_ESTIMATORS = [
     HACILClassifier(),
     SLAMClassifier(random_state=0),
     TaskSpecialistTeacher(),
+    HashedSubclassClassifier(random_state=0),
+    HashedSubclassClassifier(n_codes=1, n_tables=1, relative_reg=0.5),
 ]
 
 
 def _core_expected_failures(estimator):
+    if isinstance(estimator, HashedSubclassClassifier):
+        # Measured with the default 2 tables: 0.75 at n_codes=64, 0.86 at 8 (0.91
+        # with n_codes=1); in make_place_recognizer, center_rows leaves 2 features
+        # one degree of freedom, whose L2-normalized value is its sign (0.33).
+        return estimator._expected_failed_checks()
     if getattr(estimator, "compute_dtype", "float64") == "float32":
         return {
             "check_sample_weight_equivalence_on_dense_data": (
@@ -242,6 +251,7 @@ PIPELINE_XFAIL = {
         ),
         make_incremental_pipeline(MomentAligner(), StandardScaler()),
         make_incremental_pipeline(SessionAligner(), SGDClassifier(random_state=0)),
+        make_place_recognizer(n_codes=8),
     ],
     expected_failed_checks=lambda est: (
         {
@@ -249,6 +259,7 @@ PIPELINE_XFAIL = {
             "check_methods_subset_invariance": est[0]._expected_failed_checks()[
                 "check_methods_subset_invariance"
             ],
+            **_core_expected_failures(est[-1]),
         }
         if isinstance(est[0], SessionAligner)
         else PIPELINE_XFAIL

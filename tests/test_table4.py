@@ -14,8 +14,8 @@ from sklearn_acil.datasets import load_digits_stream, make_lifelong_vpr, save_fe
 from sklearn_acil.metrics import accept_average_precision, localization_error, recall_at_n, recall_at_precision
 
 QUICK = ["--quick", "--no-progress", "--projection-dim", "48", "--jobs", "1"]
-METHODS = "acil, slam, vanilla, knn, knn-full, ncm, slda, ranpac"
-STREAMING = ("kNN retrieval k=1", "kNN retrieval k=10", "Nearest class mean", "Streaming LDA", "RanPAC")
+METHODS = "acil, slam, vanilla, knn, knn-full, ncm, slda, ranpac, analytic-vpr"
+STREAMING = ("kNN retrieval k=1", "kNN retrieval k=10", "Nearest class mean", "Streaming LDA", "RanPAC", "Analytic place recognizer")
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +105,7 @@ def test_memory_against_stream_length(quick_run):
     per_frame = np.diff(mb * 2**20) / np.diff(frames)
     assert np.all(per_frame >= 128 * 8)
     crossings = pd.read_csv(out / "memory_crossings.csv")
-    assert set(crossings.analytic) == {"ACIL (original, one-hot)", "SLAM (Full, Proposed)"}
+    assert set(crossings.analytic) == {"ACIL (original, one-hot)", "SLAM (Full, Proposed)", "Analytic place recognizer"}
 
 
 def test_digits_give_table4_without_geographic_columns(tmp_path):

@@ -605,6 +605,7 @@ def markdown_section(table, memory, crossings, stream, last, unavailable=()):
         lines += [f"- {row}: not run ({reason}).", ""]
     if not memory.empty:
         wide = memory.pivot_table(index="frames", columns="run", values="state_mb", sort=False)
+        wide.index = wide.index.astype(int).astype(str)  # frame counts, not floats
         lines += [
             "### Memory against stream length",
             "",

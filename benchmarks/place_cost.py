@@ -192,13 +192,21 @@ def main(argv=None):
             f"updates' rows join the stream); query = `predict` of the {_query_size(stream)} frames of test session {stream.sessions[0]}, per 1,000; "
             "state = pickled learner. Measured on a shared machine: noisy.",
             "",
-            table.to_markdown(index=False, floatfmt=".4g"),
+            _shown(table).to_markdown(index=False, floatfmt=".4g"),
             "",
         ]
     )
     (out / "place_cost.md").write_text(text, encoding="utf-8")
     print(text)
     return 0
+
+
+def _shown(table):
+    """The table as printed: update rates in whole rows/s (4 significant digits would print 1.2e+04)."""
+    shown = table.copy()
+    for column in [c for c in shown.columns if c.startswith("rows_per_s")]:
+        shown[column] = shown[column].round().astype("Int64")
+    return shown
 
 
 def _query_size(stream):

@@ -450,8 +450,16 @@ def _run_selected(args, selection, status, heatmap, progress):
     unavailable = [
         (r.row_id, r.error) for r in method_results if r.family == registry.STREAMING_FAMILY and r.status != "ok" and r.test_time == "none"
     ]
-    extra = place.write_place_reports(method_results, stream, args.out, stream_info["headers"][-1].split()[0], unavailable)
-    written = reports.write_reports(results, stream_info, config, args.out, heatmap=heatmap, extra=extra)
+    place_reports = {}
+
+    def write_place_reports(folder):
+        # Into the folder that replaces --out whole, with the other reports.
+        last = stream_info["headers"][-1].split()[0]
+        place_reports["written"] = place.write_place_reports(method_results, stream, folder, last, unavailable)
+        return place_reports["written"]
+
+    written = reports.write_reports(results, stream_info, config, args.out, heatmap=heatmap, extra=write_place_reports)
+    extra = place_reports.get("written", ({}, {}, []))
     _print_tables(results, stream_info)
     if extra[1]:
         print("\nTable IV (place recognition), after the last task")

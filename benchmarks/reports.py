@@ -29,6 +29,9 @@ REPORT_FILES = frozenset(
     [f"{name}{suffix}.csv" for name in ("table1", "table2", "table3") for suffix in ("", "_spread")]
     + ["sessions.csv", "summary.csv", "report.md", "results.json"]
     + ["all_accuracy.png", "da_modes.png", "test_time.png", "accuracy_matrix.png"]
+    # Table IV (benchmarks.place).
+    + ["table4.csv", "table4_candidates.npz", "memory_vs_stream.csv", "memory_crossings.csv"]
+    + ["recall_at_n.png", "precision_recall.png", "memory_vs_stream.png"]
 )
 
 
@@ -59,9 +62,11 @@ def write_reports(results, stream_info, config, out_dir, heatmap=None, extra=Non
     out_dir : path-like
     heatmap : str, default=None
         Row id of the accuracy-matrix plot (see `heatmap_row`).
-    extra : (dict, dict, list of str), default=None
-        Reports written by another module (`place.write_place_reports`): its files
-        by kind, its ``results.json`` entries and the lines appended to ``report.md``.
+    extra : callable, default=None
+        ``extra(folder) -> (files, payload, lines)``: reports of another module
+        (`place.write_place_reports`) written into the same new folder, so that they
+        are swapped in with the rest: its files by kind, its ``results.json``
+        entries and the lines appended to ``report.md``.
 
     Returns
     -------
@@ -82,11 +87,11 @@ def write_reports(results, stream_info, config, out_dir, heatmap=None, extra=Non
     """
     out = Path(out_dir)
     with _swapped_in(out) as staging:
-        written = _write_files(staging, results, stream_info, config, heatmap)
+        written = _write_files(staging, results, stream_info, config, heatmap, extra)
     return {kind: out / path.name for kind, path in written.items()}
 
 
-def _write_files(out, results, stream_info, config, heatmap):
+def _write_files(out, results, stream_info, config, heatmap, extra=None):
     """Write the run's files into the folder ``out``; return them by kind."""
     multi = len(results.seeds) > 1
     written = {}
@@ -104,7 +109,7 @@ def _write_files(out, results, stream_info, config, heatmap):
             save_csv(f"{name}_spread", build(results, spread=True))
     save_csv("sessions", tables.session_table(results))
     save_csv("summary", tables.summary_table(results))
-    extra_files, extra_payload, extra_lines = extra if extra is not None else ({}, {}, [])
+    extra_files, extra_payload, extra_lines = extra(out) if extra is not None else ({}, {}, [])
     report = tables.markdown_report(results, stream_info, tables.load_paper_tables())
     (out / "report.md").write_text("\n".join([report, *extra_lines]), encoding="utf-8")
     written["report"] = out / "report.md"

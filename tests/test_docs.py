@@ -74,6 +74,8 @@ def test_estimator_links_to_its_api_page(name, monkeypatch):
     cls = getattr(sklearn_acil, name)
     if name == "IncrementalPipeline":
         estimator = sklearn_acil.make_incremental_pipeline(sklearn_acil.SessionAligner())
+    elif name == "OpenSetClassifier":
+        estimator = cls(sklearn_acil.ACILClassifier())
     else:
         estimator = cls()
     assert estimator._get_doc_link() == f"../api/generated/sklearn_acil.{name}.html"

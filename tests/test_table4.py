@@ -101,9 +101,10 @@ def test_memory_against_stream_length(quick_run):
     knn = memory[memory.run == "kNN database (unprojected)"].sort_values("frames")
     frames, mb = knn.frames.to_numpy(), knn.state_mb.to_numpy()
     assert frames[-1] == 1200 and np.all(np.diff(mb) > 0)
-    # the database grows by the frames' bytes: 128 float64 values each on the small preset (plus their labels)
+    # the database grows by the frames' bytes: 128 values each on the small preset, kept in
+    # the descriptors' float32 (plus their labels), and not more than twice that
     per_frame = np.diff(mb * 2**20) / np.diff(frames)
-    assert np.all(per_frame >= 128 * 8)
+    assert np.all(per_frame >= 128 * 4) and np.all(per_frame < 2 * 128 * 4 + 64)
     crossings = pd.read_csv(out / "memory_crossings.csv")
     assert set(crossings.analytic) == {"ACIL (original, one-hot)", "SLAM (Full, Proposed)", "Analytic place recognizer"}
 

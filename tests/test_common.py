@@ -20,6 +20,8 @@ from sklearn.utils.estimator_checks import (
     check_set_output_transform_pandas,
     check_transformer_get_feature_names_out,
     check_transformer_get_feature_names_out_pandas,
+    _get_check_estimator_ids,
+    estimator_checks_generator,
     parametrize_with_checks,
 )
 
@@ -32,6 +34,7 @@ from sklearn_acil import (
     GMMACILClassifier,
     HACILClassifier,
     HashedSubclassClassifier,
+    IncrementalPipeline,
     MomentAligner,
     SLAMClassifier,
     SessionAligner,
@@ -252,6 +255,25 @@ PLACE_RECOGNIZER_TRAIN_REASON = (
 )
 
 
+def _pipeline_expected_failures(est):
+    if not isinstance(est[0], SessionAligner):
+        return PIPELINE_XFAIL
+    return {
+        **PIPELINE_XFAIL,
+        **{
+            check: reason
+            for check, reason in est[0]._expected_failed_checks().items()
+            if check == "check_methods_subset_invariance"
+        },
+        **_core_expected_failures(est[-1]),
+        **(
+            {"check_classifiers_train": PLACE_RECOGNIZER_TRAIN_REASON}
+            if isinstance(est[-1], HashedSubclassClassifier)
+            else {}
+        ),
+    }
+
+
 @parametrize_with_checks(
     [
         make_incremental_pipeline(MomentAligner(), SGDClassifier(random_state=0)),
@@ -260,28 +282,29 @@ PLACE_RECOGNIZER_TRAIN_REASON = (
         ),
         make_incremental_pipeline(MomentAligner(), StandardScaler()),
         make_incremental_pipeline(SessionAligner(), SGDClassifier(random_state=0)),
-        make_place_recognizer(n_codes=8),
     ],
-    expected_failed_checks=lambda est: (
-        {
-            **PIPELINE_XFAIL,
-            **{
-                check: reason
-                for check, reason in est[0]._expected_failed_checks().items()
-                if check == "check_methods_subset_invariance"
-            },
-            **_core_expected_failures(est[-1]),
-            **(
-                {"check_classifiers_train": PLACE_RECOGNIZER_TRAIN_REASON}
-                if isinstance(est[-1], HashedSubclassClassifier)
-                else {}
-            ),
-        }
-        if isinstance(est[0], SessionAligner)
-        else PIPELINE_XFAIL
-    ),
+    expected_failed_checks=_pipeline_expected_failures,
 )
 def test_sklearn_compatible_pipeline(estimator, check):
+    check(estimator)
+
+
+_RECOGNIZER = make_place_recognizer(n_codes=8)
+
+
+# Not in the list above: the recognizer's repr holds FunctionTransformer(func=<function
+# center_rows at 0x...>), an address that differs between pytest-xdist workers, whose
+# collections must name the same tests.
+@pytest.mark.parametrize(
+    "estimator, check",
+    estimator_checks_generator(
+        _RECOGNIZER, expected_failed_checks=_pipeline_expected_failures(_RECOGNIZER), mark="xfail"
+    ),
+    ids=lambda value: (
+        "make_place_recognizer(n_codes=8)" if isinstance(value, IncrementalPipeline) else _get_check_estimator_ids(value)
+    ),
+)
+def test_sklearn_compatible_place_recognizer(estimator, check):
     check(estimator)
 
 

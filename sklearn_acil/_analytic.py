@@ -521,6 +521,23 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     def class_count_(self):
         return self._fitted_snapshot().class_counts
 
+    @property
+    def coef_(self):
+        snapshot, params = self._snapshot_and_params(("reg",), "coef_")
+        if len(snapshot.components) > 1:
+            # AttributeError, as SVC's coef_ with a non-linear kernel: hasattr is False.
+            raise AttributeError(
+                f"coef_ is only available with n_components=1: this {type(self).__name__} "
+                f"mixes {len(snapshot.components)} experts by responsibility, which is not "
+                "one linear map. component_coef_ holds the experts' weights."
+            )
+        return _ridge_coefs(snapshot.weights(params["reg"]))[0]
+
+    @property
+    def component_coef_(self):
+        snapshot, params = self._snapshot_and_params(("reg",), "component_coef_")
+        return _ridge_coefs(snapshot.weights(params["reg"]))
+
     def _fitted_snapshot(self):
         try:
             return self.__dict__["_snapshot"]
@@ -1000,6 +1017,19 @@ def _check_numpy_state(est, method):
             f"learned {namespace(centers).__name__} arrays on {device(centers)}. Learn the "
             "stream from numpy arrays to use it."
         )
+
+
+def _ridge_coefs(weights):
+    """The components' ``W_k^T`` stacked, ``(n_components, n_classes, n_features)``.
+
+    A fresh array in the weights' namespace and on their device (read-only on numpy),
+    so that no reader can change the state's cached W through it.
+    """
+    xp = namespace(*weights)
+    coefs = xp.stack([w.T for w in weights])
+    if xp is np:
+        coefs.setflags(write=False)
+    return coefs
 
 
 def _learned_or(logits, learned_mask, fill):

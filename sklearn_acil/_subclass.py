@@ -320,6 +320,25 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
         learned_ids = np.unique(self._learned_sub_labels() // (self.n_codes * self.n_tables))
         return np.isin(self.class_ids_, learned_ids)
 
+    @property
+    def coef_(self):
+        check_is_fitted(self)
+        if self.n_codes != 1:
+            # AttributeError, as SVC's coef_ with a non-linear kernel: hasattr is False.
+            raise AttributeError(
+                f"coef_ is only available with n_codes=1: with n_codes={self.n_codes} a class "
+                "scores the largest logit of its sub-classes, which is not one linear map."
+            )
+        # One sub-class per class and table, and every table learns the same columns:
+        # the class's row is its table-0 sub-class, (class_id * n_tables + 0) * 1 + 0.
+        estimator = self._solved_estimator()
+        sub_labels = self.class_ids_ * self.n_tables
+        learned = np.isin(sub_labels, estimator.classes_)
+        coef = np.zeros((len(self.classes_), self.n_features_in_))
+        coef[learned] = estimator.coef_[np.searchsorted(estimator.classes_, sub_labels[learned])]
+        coef.setflags(write=False)
+        return coef
+
     def _learned_sub_labels(self):
         inner = self.estimator_
         return inner.classes_[inner.learned_mask_]

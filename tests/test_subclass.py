@@ -127,3 +127,24 @@ def test_failed_call_changes_nothing():
         clf.partial_fit(X, y, sample_weight=-np.ones(len(y)))
     assert vars(clf).keys() == state.keys() and all(vars(clf)[k] is v for k, v in state.items())
     np.testing.assert_array_equal(clf.decision_function(X), before)
+
+
+@pytest.mark.parametrize("n_tables", [1, 3])
+def test_one_code_coef_is_acil_ridge_at_the_rule_reg(n_tables):
+    X, y = _views(seed=6)
+    clf = HashedSubclassClassifier(n_codes=1, n_tables=n_tables, relative_reg=0.5)
+    clf = clf.partial_fit(X[y != 2], y[y != 2], classes=np.unique(y))
+    Z = X[y != 2] / np.linalg.norm(X[y != 2], axis=1, keepdims=True)
+    # Every table learns each row: n_tables times the Gram, each column its rows once.
+    targets = (y[y != 2][:, None] == np.unique(y)[None, :]).astype(float)
+    expected = np.linalg.solve(n_tables * Z.T @ Z + clf.reg_ * np.eye(Z.shape[1]), Z.T @ targets).T
+    np.testing.assert_allclose(clf.coef_, expected, rtol=1e-9, atol=1e-12)
+    assert not clf.coef_.flags.writeable and np.all(clf.coef_[np.unique(y) == 2] == 0.0)
+
+
+def test_hashed_subclasses_have_no_coef():
+    X, y = _views(seed=7)
+    clf = HashedSubclassClassifier(n_codes=8, random_state=0).fit(X, y)
+    assert not hasattr(clf, "coef_")
+    with pytest.raises(AttributeError, match="n_codes=1"):
+        clf.coef_

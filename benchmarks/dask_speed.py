@@ -133,11 +133,8 @@ def main(argv=None):
                 )
             if name == "acil":
                 # One-hot ACIL: the same W for one call per chunk and for one Dask call.
-                gap = max(
-                    np.abs(a - b).max() / np.abs(b).max()
-                    for est in learned[1:]
-                    for a, b in zip(est._snapshot.weights(), learned[0]._snapshot.weights())
-                )
+                reference = learned[0].coef_
+                gap = max(np.abs(est.coef_ - reference).max() / np.abs(reference).max() for est in learned[1:])
                 print(f"acil  max relative gap of W, Dask calls vs in-memory stream: {gap:.1e}")
             del learned
     return 0

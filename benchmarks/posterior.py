@@ -129,8 +129,8 @@ def unlearning_figures(stream, names, context, *, task=2, repeats=3, neural=None
             start = time.perf_counter()
             reference = _learn(_build(name, context), stream, kept_tasks)
             retrain_times.append(time.perf_counter() - start)
-        # The solved weights are read as the tests read them (there is no public coef_).
-        weights, reference_weights = (e._snapshot.weights(e.reg) for e in (est, reference))
+        # Per component (a mixture has no single coef_), at each estimator's reg.
+        weights, reference_weights = (e.component_coef_ for e in (est, reference))
         pred, reference_pred = est.predict(X_test), reference.predict(X_test)
         unlearn_s, retrain_s = np.median(unlearn_times), np.median(retrain_times)
         records.append(

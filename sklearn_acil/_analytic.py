@@ -531,7 +531,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
                 f"mixes {len(snapshot.components)} experts by responsibility, which is not "
                 "one linear map. component_coef_ holds the experts' weights."
             )
-        return _ridge_coefs(snapshot.weights(params["reg"]))[0]
+        return _ridge_coefs(snapshot.weights(params["reg"]))[0, ...]
 
     @property
     def component_coef_(self):

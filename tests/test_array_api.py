@@ -319,3 +319,18 @@ def test_auto_switches_form_as_on_numpy(namespace):
     assert forms == [(True, False)]
     assert _max_weight_difference(est, ref) <= PARITY_RTOL
     assert _relative(scores, ref.decision_function(X)) <= PARITY_RTOL
+
+
+@pytest.mark.parametrize("kind", list(NAMESPACES))
+def test_coef_is_in_the_namespace_and_on_the_device_of_the_state(kind):
+    calls, _ = _stream(seed=3)
+    convert = NAMESPACES[kind]
+    ref = _run(ACILClassifier(), calls, np.asarray)
+    with sklearn.config_context(array_api_dispatch=True):
+        est = _run(ACILClassifier(), calls, convert)
+        coef, component_coef = est.coef_, est.component_coef_
+    xp, _, where = get_namespace_and_device(convert(np.zeros(1)))
+    for array in (coef, component_coef):
+        assert get_namespace_and_device(array)[0] is xp and get_namespace_and_device(array)[2] == where
+    assert _relative(coef, ref.coef_) < PARITY_RTOL
+    assert _relative(component_coef, ref.component_coef_) < PARITY_RTOL

@@ -32,7 +32,7 @@ def stream_errors(d, n_classes, batch, n_calls, seed=0):
         for compute_dtype in ("float32", "float64"):
             est = AnalyticClassifier(solver=solver, compute_dtype=compute_dtype)
             stream(est, calls, np.arange(n_classes))
-            (weights,) = est._snapshot.weights()
+            weights = est.coef_.T
             errors[solver, compute_dtype] = np.abs(weights - closed_form).max() / np.abs(closed_form).max()
     return errors
 

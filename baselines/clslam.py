@@ -89,8 +89,8 @@ class CLSLAMClassifier(BaseContinualClassifier):
     Notes
     -----
     The defaults (5 epochs, batches of 128 current + 128 replayed rows, 256 hidden
-    units) train the 10 tasks of ~1,500 1024-d rows of ``make_lifelong_vpr()`` in
-    about 15 s of CPU time on one thread of a 2-core machine.
+    units) are sized for the benchmark's 10 tasks of ~1,500 1024-d rows of
+    ``make_lifelong_vpr()``; the tables page of the documentation gives their training time.
 
     References
     ----------

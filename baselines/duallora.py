@@ -338,10 +338,10 @@ class DualLoRAClassifier(BaseContinualClassifier):
 
     Notes
     -----
-    The defaults (5 epochs of batches of 64, 256 hidden units, rank 8) train the 10
-    tasks of ~1,500 1024-d rows of ``make_lifelong_vpr()`` in about 15 s of CPU time
-    on one thread of a 2-core machine; each task adds two eigendecompositions of a
-    1024 x 1024 Gram matrix. Inference projects every row onto all task bases.
+    The defaults (5 epochs of batches of 64, 256 hidden units, rank 8) are sized for
+    the benchmark's 10 tasks of ~1,500 1024-d rows of ``make_lifelong_vpr()``
+    (the tables page of the documentation gives their training time); each task adds two eigendecompositions of a 1024 x 1024 Gram
+    matrix. Inference projects every row onto all task bases.
 
     References
     ----------

@@ -18,8 +18,8 @@ class FineTuneClassifier(BaseContinualClassifier):
 batch_size, classes, train_split, verbose, random_state, **kwargs
         As in :class:`~baselines.BaseContinualClassifier`. The defaults (MLP
         ``D -> 256 -> ReLU -> C``, Adam, ``lr=1e-3``, 5 epochs of batches of 128 per task)
-        train the benchmark's ten tasks of about 1,500 rows of 1024-d features in about
-        12 s on one thread of the shared 2-core machine (the replay methods in 13-30 s).
+        are sized for the benchmark's ten tasks of about 1,500 rows of 1024-d features;
+        the tables page of the documentation gives the training time of each baseline.
 
     Attributes
     ----------

@@ -259,9 +259,8 @@ class HATClassifier(BaseContinualClassifier):
     Notes
     -----
     Defaults (10 epochs of batches of 64, two layers of 256 units) are sized for the
-    benchmark: the 10 tasks of ~1,500 rows of 1024-d features of
-    ``make_lifelong_vpr()`` train in about 20 s of CPU time on one thread of a
-    2-core machine. Inference runs the network once per learned task.
+    benchmark's 10 tasks of ~1,500 rows of 1024-d features of ``make_lifelong_vpr()``
+    (the tables page of the documentation gives their training time). Inference runs the network once per learned task.
 
     References
     ----------

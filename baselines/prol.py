@@ -283,9 +283,8 @@ class PROLClassifier(BaseContinualClassifier):
 
     Notes
     -----
-    The defaults (5 epochs of batches of 128, ``proj_dim=64``) train the 10 tasks of
-    ~1,500 1024-d rows of ``make_lifelong_vpr()`` in about 17 s of CPU time on one
-    thread of a 2-core machine.
+    The defaults (5 epochs of batches of 128, ``proj_dim=64``) are sized for the
+    benchmark's 10 tasks of ~1,500 1024-d rows of ``make_lifelong_vpr()``; the tables page of the documentation gives their training time.
 
     References
     ----------

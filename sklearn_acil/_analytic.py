@@ -126,14 +126,11 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         Base responsibility temperature. The paper gives only the law
         ``T_current = T_base * (N + delta)`` (N = number of components), not the
         values. Responsibilities are ``softmax_k(-||z - c_k||^2 / T_current)`` on
-        L2-normalized rows (squared distances lie in [0, 4]); with the defaults
-        and 8 components (T_current = 0.09), the largest responsibility of a
-        task-1 row of the embedded data set averages about 0.7: localized, with
-        some sharing between neighbouring components. Measured there (benchmark
-        protocol, JL projection to 384, GMM-ACIL) for T_base = 0.001, 0.01, 0.1,
-        1, 10: T01 Seen 71.9, 74.7, 71.3, 71.2, 71.2 and T10 All 42.2, 49.7,
-        48.5, 48.4, 48.4 (Vanilla: 66.6 and 46.6). From 0.1 up the
-        responsibilities are nearly flat.
+        L2-normalized rows (squared distances lie in [0, 4]): a small
+        ``T_current`` localizes a row in its nearest components, a large one
+        spreads it over all of them (equal responsibilities in the limit). The
+        default was chosen on the benchmark's data; the method page of the user
+        guide gives the values tried and what they gave.
     delta : float, default=1.0
         Offset ``delta`` of the temperature law.
     partition : array-like of shape (n_components, n_student_features), fitted \
@@ -177,19 +174,13 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         float64 (and R or K exactly symmetric) and the rounding does not build up as in
         a float32 recursion. The capacitance of the Woodbury form is factored and W is
         solved (Cholesky form) in float64; ``unlearn``, ``merge``, ``select_reg``, the
-        call's teacher (Eq. 7) and predictions compute in float64. Measured against the
-        float64 closed form (joint ridge solve) after 50 predict-ready calls at d = 384,
-        C = 100 (Gaussian classes; ``python tools/float32_error.py``): 5e-8 to 2e-7 relative on W and on
-        ``decision_function`` in the Cholesky form (2e-7 at d = 1024), 5e-7 to 8e-7 in
-        the Woodbury form at B = 32 to 256 and 1.5e-6 at B = 2048 (8e-6 after 10 calls),
-        against 1e-14 in float64. On one OpenBLAS thread the float32 Gram product, its
-        casts included, ran 1.6 to 1.75 times faster than float64 at B = 256 to 2048
-        (1.15 at B = 32), and a whole predict-ready call of ``solver="auto"``
-        (validation, normalization and the float64 W solve included) 1.04 to 1.14
-        times faster at d = 384, B = 32 to 256, 1.27 at B = 2048 and 1.46 at d = 1024
-        (``python -m benchmarks speed``, one thread). Works on array API inputs
-        too (the products in float32 on the arrays' device). ``solver="auto"`` chooses
-        the form by float64 flop counts either way.
+        call's teacher (Eq. 7) and predictions compute in float64. It trades a few
+        digits of W (float32's rounding of each call's products, not accumulated) for
+        faster products on large calls; the speed page of the documentation has the
+        measured error and speed-up (``python -m tools.float32_error`` and ``python -m
+        benchmarks speed`` measure them). Works on array API inputs too (the products
+        in float32 on the arrays' device). ``solver="auto"`` chooses the form by
+        float64 flop counts either way.
     max_call_records : int or None, default=None
         How many calls' records to keep for :meth:`unlearn` (each call's ``eta``
         and fingerprint, 48 bytes a call): None keeps every call's, an integer
@@ -228,6 +219,22 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     class_count_ : ndarray of shape (n_classes,)
         Learned weight of each class (its rows, weighted), less what was unlearned.
         A class is learned while its count is positive.
+    coef_ : ndarray of shape (n_classes, n_features_learned)
+        The ridge weights ``W^T = (R^{-1} Q)^T`` at the current ``reg`` (so it
+        follows ``set_params(reg=...)``), one row per class of ``classes_`` (zero
+        for a class not learned). ``n_features_learned`` is the width of the rows
+        R and Q learn: the output width of ``projection_``, or ``n_features_in_``
+        without a projection. The logits are cosine logits of these rows (Eq.
+        17): ``kappa * z @ (coef_ / ||coef_||_row).T`` for the L2-normalized
+        (projected) row ``z``, 0 for classes not learned. There is no
+        ``intercept_``: the model has no bias term. A fresh read-only array at
+        each read, in the namespace and on the device of the state (array API).
+        Only with ``n_components=1``: a mixture's logits combine its experts by
+        responsibility, not one linear map, and reading ``coef_`` then raises
+        AttributeError (as ``SVC.coef_`` with a non-linear kernel).
+    component_coef_ : ndarray of shape (n_components, n_classes, n_features_learned)
+        Each expert's ``W_k^T`` at the current ``reg``, read-only as ``coef_``
+        (``coef_`` is ``component_coef_[0]`` with one component).
     n_features_in_ : int
         Number of features seen in the first call.
     feature_names_in_ : ndarray of shape (`n_features_in_`,)
@@ -237,6 +244,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     --------
     make_variant : The paper's eight variants by name.
     TaskSpecialistTeacher : The teacher behind ``targets="teacher"``.
+    HashedSubclassClassifier : One class split into hashed sub-classes.
 
     Notes
     -----
@@ -258,8 +266,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     factor, the Cholesky form solves it at the end of the call), so a prediction
     after each call never waits for a solve; a stream without predictions never
     pays for W. A W kept up to date by the Woodbury form equals the W solved from
-    the state to rounding (5e-15 relative after 100 calls of 32 rows at d = 384),
-    not bit for bit.
+    the state to rounding, not bit for bit.
 
     **Array API.** With ``sklearn.set_config(array_api_dispatch=True)`` (or inside
     ``sklearn.config_context(array_api_dispatch=True)``), rows of an array API namespace
@@ -268,8 +275,8 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     responsibilities and the class masses live there, and ``decision_function``,
     ``predict_proba``, ``predict_log_proba``, ``novelty_score`` and ``predict`` return
     arrays there (``predict`` returns numpy labels when they are not numbers: the array
-    API has no strings). The numbers are the numpy path's to rounding (1e-10 relative on
-    W in float64, every variant and solver). float32 rows are cast to float64 on their
+    API has no strings). The numbers are the numpy path's to rounding, for every variant
+    and solver (see the array API page of the user guide). float32 rows are cast to float64 on their
     device (the state is float64); a device without float64 (Apple MPS) is refused with
     a ValueError. On the host stay the label set, the learned mask and the call records,
     the first call's K-Means (see ``n_components``) and the ``projection`` (a

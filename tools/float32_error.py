@@ -3,7 +3,8 @@
 A predict-ready stream (``partial_fit`` of B rows, then ``decision_function`` of one
 row) of Gaussian classes through each solver, then the max relative difference of W
 from the joint float64 ridge solve ``(reg I + Z^T Z)^{-1} Z^T Y`` of all rows. The
-figures in ``AnalyticClassifier``'s ``compute_dtype`` docstring come from::
+figures of ``compute_dtype="float32"`` on the speed page of the documentation
+(``docs/benchmarks/speed.md``) come from::
 
     python -m tools.float32_error --d 384 --classes 100
 """

@@ -45,7 +45,7 @@ from ._scores import FEATURE_KINDS, LOGIT_KINDS, learned_columns, logit_score
 from ._state import AnalyticState
 from ._targets import eta_hinf
 from ._utils import check_call_targets, grow_label_set, rollback_on_error
-from ._validation import checked_params, fast_validate_data
+from ._validation import checked_params, fast_validate_data, fitted_attribute
 
 # The smallest reg: float64's machine epsilon. The rows are L2-normalized, so a
 # single row's Gram term has diagonal entries up to 1, and a smaller reg * I is
@@ -546,13 +546,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         return _ridge_coefs(snapshot.weights(params["reg"]))
 
     def _fitted_snapshot(self):
-        try:
-            return self.__dict__["_snapshot"]
-        except KeyError:
-            # AttributeError, so that hasattr(est, "classes_") is False before fit.
-            raise AttributeError(
-                f"This {type(self).__name__} is not fitted yet: it has no learned state."
-            ) from None
+        return fitted_attribute(self, "_snapshot", ": it has no learned state")
 
     def _logits(self, X, method):
         """The snapshot read for this prediction, and the rows' logits from it."""
@@ -643,13 +637,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
             Class probabilities in the order of ``classes_``.
         """
         snapshot, logits = self._logits(X, "predict_proba")
-        learned = snapshot.learned_mask
-        xp = namespace(logits)
-        if xp is not np:
-            return softmax(_learned_or(logits, learned, -np.inf), axis=1)
-        proba = np.zeros_like(logits)
-        proba[:, learned] = softmax(logits[:, learned], axis=1)
-        return proba
+        return _softmax_over_learned(softmax, logits, snapshot.learned_mask, 0.0)
 
     def predict_log_proba(self, X):
         """Logarithm of :meth:`predict_proba` (-inf for classes not learned).
@@ -665,13 +653,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
             Log-probabilities in the order of ``classes_``.
         """
         snapshot, logits = self._logits(X, "predict_log_proba")
-        learned = snapshot.learned_mask
-        xp = namespace(logits)
-        if xp is not np:
-            return log_softmax(_learned_or(logits, learned, -np.inf), axis=1)
-        log_proba = np.full_like(logits, -np.inf)
-        log_proba[:, learned] = log_softmax(logits[:, learned], axis=1)
-        return log_proba
+        return _softmax_over_learned(log_softmax, logits, snapshot.learned_mask, -np.inf)
 
     def unlearn(self, X, y, sample_weight=None):
         """Remove learned rows: the estimator that never learned them, where exact.
@@ -1042,6 +1024,20 @@ def _ridge_coefs(weights):
 def _learned_or(logits, learned_mask, fill):
     """``logits`` where the class is learned, ``fill`` elsewhere (a new array)."""
     return namespace(logits).where(mask_like(learned_mask, logits), logits, fill)
+
+
+def _softmax_over_learned(function, logits, learned_mask, fill):
+    """``function`` (softmax or log_softmax) over the learned classes' columns, ``fill`` elsewhere.
+
+    On numpy only the learned columns are computed; in another namespace (no
+    integer-array assignment) the others are masked to -inf first, which gives
+    ``fill`` there.
+    """
+    if namespace(logits) is not np:
+        return function(_learned_or(logits, learned_mask, -np.inf), axis=1)
+    result = np.full_like(logits, fill)
+    result[:, learned_mask] = function(logits[:, learned_mask], axis=1)
+    return result
 
 
 def _learned_argmax(logits, learned_mask):

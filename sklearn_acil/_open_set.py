@@ -20,6 +20,7 @@ from sklearn.utils.metaestimators import available_if
 from sklearn.utils.validation import check_is_fitted
 
 from ._array_api import to_numpy
+from ._validation import fitted_attribute
 from .metrics import accept_precision_recall
 
 
@@ -237,10 +238,7 @@ class OpenSetClassifier(MetaEstimatorMixin, ClassifierMixin, BaseEstimator):
         return self._fitted().feature_names_in_
 
     def _fitted(self):
-        try:
-            return self.__dict__["estimator_"]
-        except KeyError:
-            raise AttributeError(f"This {type(self).__name__} is not fitted yet.") from None
+        return fitted_attribute(self, "estimator_")
 
     def __sklearn_is_fitted__(self):
         return "estimator_" in self.__dict__

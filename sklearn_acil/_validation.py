@@ -145,3 +145,15 @@ def checked_params(estimator, names, method, attributes=None):
             known = _VALIDATED.setdefault(estimator, {})
         known[names] = values
     return dict(zip(names, values))
+
+
+def fitted_attribute(estimator, name, detail=""):
+    """The attribute ``name`` that fitting set, read from the instance dict.
+
+    AttributeError when it is not set (``detail`` is appended to the message), so
+    that ``hasattr`` on the fitted views built on it is False before fit.
+    """
+    try:
+        return estimator.__dict__[name]
+    except KeyError:
+        raise AttributeError(f"This {type(estimator).__name__} is not fitted yet{detail}.") from None

@@ -154,22 +154,13 @@ def dask_partial_fit(est, X, y, classes=None, sample_weight=None, *, split_every
     >>> bool(np.allclose(clf.decision_function(X), in_memory.decision_function(X)))
     True
     """
-    if not isinstance(est, AnalyticClassifier):
-        raise TypeError(
-            f"dask_partial_fit updates an AnalyticClassifier, got {type(est).__name__}."
-        )
-    if not isinstance(split_every, Integral) or split_every < 2:
-        raise ValueError(f"split_every must be an integer >= 2, got {split_every!r}.")
+    _check_arguments("dask_partial_fit", est, split_every)
     est._validate_params()
     X, y, sample_weight = _row_chunked(X, y, sample_weight)
     reset = not _is_fitted(est)
     if reset:
         _check_first_call_is_a_reduction(est)
-    with rollback_on_error(est):
-        # sklearn's own checks (dimensions, empty input, n_features_in_) on a
-        # one-row stand-in of X; the values are checked chunk by chunk.
-        validate_data(est, np.zeros((min(X.shape[0], 1),) + X.shape[1:]), reset=reset)
-        _update(est, X, y, classes, sample_weight, reset, split_every)
+    _update(est, X, y, classes, sample_weight, reset, split_every)
     return est
 
 
@@ -215,17 +206,20 @@ def dask_unlearn(est, X, y, sample_weight=None, *, split_every=8):
     >>> clf.learned_mask_
     array([ True,  True, False])
     """
-    if not isinstance(est, AnalyticClassifier):
-        raise TypeError(f"dask_unlearn updates an AnalyticClassifier, got {type(est).__name__}.")
-    if not isinstance(split_every, Integral) or split_every < 2:
-        raise ValueError(f"split_every must be an integer >= 2, got {split_every!r}.")
+    _check_arguments("dask_unlearn", est, split_every)
     check_is_fitted(est)
     est._validate_params()
     X, y, sample_weight = _row_chunked(X, y, sample_weight)
-    with rollback_on_error(est):
-        validate_data(est, np.zeros((min(X.shape[0], 1),) + X.shape[1:]), reset=False)
-        _update(est, X, y, None, sample_weight, False, split_every, unlearn=True)
+    _update(est, X, y, None, sample_weight, False, split_every, unlearn=True)
     return est
+
+
+def _check_arguments(function, est, split_every):
+    """Raise unless ``est`` is an AnalyticClassifier and ``split_every`` an integer of 2 or more."""
+    if not isinstance(est, AnalyticClassifier):
+        raise TypeError(f"{function} updates an AnalyticClassifier, got {type(est).__name__}.")
+    if not isinstance(split_every, Integral) or split_every < 2:
+        raise ValueError(f"split_every must be an integer >= 2, got {split_every!r}.")
 
 
 def _row_chunked(X, y, sample_weight):
@@ -278,10 +272,20 @@ def _check_first_call_is_a_reduction(est):
 
 
 def _update(est, X, y, classes, sample_weight, reset, split_every, unlearn=False):
-    """The body of one call: reductions of the call's statistics, then one absorb.
+    """One call, all-or-nothing: reductions of the call's statistics, then one absorb.
 
-    With ``unlearn``, the rows' statistics are removed instead (``remove``).
+    With ``unlearn``, the rows' statistics are removed instead (``remove``). If
+    anything fails, ``est`` is left as it was.
     """
+    with rollback_on_error(est):
+        # sklearn's own checks (dimensions, empty input, n_features_in_) on a
+        # one-row stand-in of X; the values are checked chunk by chunk.
+        validate_data(est, np.zeros((min(X.shape[0], 1),) + X.shape[1:]), reset=reset)
+        _update_state(est, X, y, classes, sample_weight, reset, split_every, unlearn)
+
+
+def _update_state(est, X, y, classes, sample_weight, reset, split_every, unlearn):
+    """The body of :func:`_update`, on rows whose shape ``validate_data`` accepted."""
     n_rows, n_features = X.shape
     reduce = _tree_reducer(_blocks(X, y, sample_weight), split_every)
 

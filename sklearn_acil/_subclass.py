@@ -160,6 +160,15 @@ class HashedSubclassClassifier(ClassifierMixin, BaseEstimator):
         ``(class_id * n_tables + table) * n_codes + code``.
     reg_ : float
         The ``reg`` the rule gives for the rows learned so far.
+    coef_ : ndarray of shape (n_classes, `n_features_in_`)
+        Only with ``n_codes=1`` (one sub-class per class and table, all tables
+        alike): the ridge weights ``W^T`` of the classes at ``reg_``, learned on
+        the L2-normalized rows (no projection: their width is the input's), zero
+        for a class not learned; read-only. With more codes a class scores the
+        largest logit of its sub-classes, which is not one linear map, and reading
+        ``coef_`` raises AttributeError (as ``SVC.coef_`` with a non-linear
+        kernel); the sub-classes' weights at ``reg_`` are then
+        ``copy.copy(estimator_).set_params(reg=reg_).coef_``.
     n_features_in_ : int
         Number of features seen in the first call.
     feature_names_in_ : ndarray of shape (`n_features_in_`,)

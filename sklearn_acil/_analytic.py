@@ -312,6 +312,8 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
     >>> clf = clf.partial_fit(X[y >= 2], y[y >= 2])
     >>> clf.score(X, y)
     1.0
+    >>> clf.coef_.shape  # W^T: one row per class over the 8 features
+    (4, 8)
     """
 
     # A call never changes an object the estimator holds: it builds a new

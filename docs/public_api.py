@@ -9,6 +9,11 @@ out of the reference.
 #: (module, section title, one-line description), in the reference's order.
 PUBLIC_MODULES = (
     ("sklearn_acil", "Classifiers, alignment and pipelines", "The analytic estimators and their helpers."),
+    (
+        "sklearn_acil.alignment",
+        "Alignment",
+        "The domain aligners (also exported by sklearn_acil) and the frame-by-frame OnlineSession.",
+    ),
     ("sklearn_acil.datasets", "Data sets", "The generated lifelong-VPR stream, feature tables, digits."),
     ("sklearn_acil.distributed", "Dask", "The analytic statistics computed on a Dask cluster."),
     ("sklearn_acil.persistence", "Persistence", "Loading skops files of the estimators."),

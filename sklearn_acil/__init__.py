@@ -3,7 +3,6 @@
 Public names are re-exported here; the implementation lives in private modules.
 """
 
-from ._alignment import AnalyticDomainAdapter, MomentAligner
 from ._analytic import (
     VARIANT_NAMES,
     ACILClassifier,
@@ -15,14 +14,18 @@ from ._analytic import (
     make_variant,
 )
 from ._doc_link import link_to_api_pages
-from ._neural_adapter import DisentangledDomainAdapter
 from ._open_set import OpenSetClassifier
 from ._pipeline import IncrementalPipeline, make_incremental_pipeline
 from ._place_recognizer import make_place_recognizer
-from ._session import SessionAligner
 from ._spatial import SpatialQuantizer
 from ._subclass import HashedSubclassClassifier, center_rows
 from ._teacher import TaskSpecialistTeacher
+from .alignment import (
+    AnalyticDomainAdapter,
+    DisentangledDomainAdapter,
+    MomentAligner,
+    SessionAligner,
+)
 
 __version__ = "0.1.0"
 

@@ -12,7 +12,6 @@ through the ``_doc_link_*`` hooks of ``BaseEstimator``. Our API pages are
 examples gallery.
 """
 
-import itertools
 import os
 
 from sklearn.base import BaseEstimator
@@ -29,9 +28,9 @@ def docs_url():
 
 
 def _url_parameters(estimator):
-    # The public module of the class: sklearn_acil for sklearn_acil._analytic.
-    module = ".".join(itertools.takewhile(lambda part: not part.startswith("_"), type(estimator).__module__.split(".")))
-    return {"base": docs_url(), "estimator_module": module, "estimator_name": type(estimator).__name__}
+    # The page of the name the package exports (sklearn_acil.MomentAligner), wherever
+    # the class is defined (sklearn_acil.alignment._task).
+    return {"base": docs_url(), "estimator_module": estimator._doc_link_module, "estimator_name": type(estimator).__name__}
 
 
 def link_to_api_pages(namespace):

@@ -3,8 +3,8 @@
 from sklearn.preprocessing import FunctionTransformer
 
 from ._pipeline import make_incremental_pipeline
-from ._session import SessionAligner
 from ._subclass import HashedSubclassClassifier, center_rows
+from .alignment import SessionAligner
 
 __all__ = ["make_place_recognizer"]
 

@@ -10,7 +10,6 @@ inside (a fitted ``projection`` such as ``GaussianRandomProjection``, the steps 
 projection needs its own names added (``skops.io.get_untrusted_types`` lists them).
 """
 
-from ._alignment import AnalyticDomainAdapter, MomentAligner
 from ._open_set import OpenSetClassifier
 from ._analytic import (
     ACILClassifier,
@@ -22,11 +21,11 @@ from ._analytic import (
 )
 from ._pipeline import IncrementalPipeline
 from ._rls import RLSState
-from ._session import SessionAligner
 from ._spatial import SpatialQuantizer
 from ._subclass import HashedSubclassClassifier, center_rows
 from ._state import AnalyticState
 from ._teacher import TaskSpecialistTeacher
+from .alignment import AnalyticDomainAdapter, MomentAligner, SessionAligner
 
 __all__ = ["TRUSTED_TYPES", "trusted_types"]
 
@@ -53,8 +52,19 @@ _TRUSTED_CLASSES = (
 # Functions a step may hold (make_place_recognizer's FunctionTransformer).
 _TRUSTED_FUNCTIONS = (center_rows,)
 
+# The aligners' paths before they moved to sklearn_acil.alignment: files saved
+# then name them, and still load (those modules are kept as aliases).
+_MOVED_TYPES = (
+    "sklearn_acil._alignment.AnalyticDomainAdapter",
+    "sklearn_acil._alignment.MomentAligner",
+    "sklearn_acil._session.SessionAligner",
+)
+
 TRUSTED_TYPES = tuple(
-    sorted(f"{obj.__module__}.{obj.__qualname__}" for obj in _TRUSTED_CLASSES + _TRUSTED_FUNCTIONS)
+    sorted(
+        [f"{obj.__module__}.{obj.__qualname__}" for obj in _TRUSTED_CLASSES + _TRUSTED_FUNCTIONS]
+        + list(_MOVED_TYPES)
+    )
 )
 """Names of the package's types that a skops file of its estimators may hold."""
 
@@ -68,9 +78,10 @@ def trusted_types():
     transformers (training- and test-time), the spatial quantizer, the
     incremental pipeline, the open-set classifier, and
     :func:`~sklearn_acil.center_rows`, the function of the place recognizer's
-    ``FunctionTransformer``). Trusting them means trusting the file to hold this
-    package's estimators; review ``get_untrusted_types`` of a file from elsewhere
-    before loading it.
+    ``FunctionTransformer``), and the paths the aligners had before they moved to
+    ``sklearn_acil.alignment``, which files saved earlier hold. Trusting them
+    means trusting the file to hold this package's estimators; review
+    ``get_untrusted_types`` of a file from elsewhere before loading it.
 
     Returns
     -------

@@ -5,14 +5,9 @@ import pandas as pd
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from sklearn_acil._alignment import (
-    AnalyticDomainAdapter,
-    MomentAligner,
-    _class_prototypes,
-    _geometric_projection,
-    _moment_align,
-    _source_moments,
-)
+from sklearn_acil import AnalyticDomainAdapter, MomentAligner
+from sklearn_acil.alignment._moments import _moment_align, _source_moments
+from sklearn_acil.alignment._task import _class_prototypes, _geometric_projection
 
 
 def _stream(seed=0, n_tasks=3, n_rows=60, n_features=5):

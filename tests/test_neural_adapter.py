@@ -12,7 +12,7 @@ from sklearn.model_selection import cross_val_score
 
 torch = pytest.importorskip("torch")
 
-from sklearn_acil._neural_adapter import (  # noqa: E402
+from sklearn_acil.alignment._neural_adapter import (  # noqa: E402
     DisentangledDomainAdapter,
     _initial_parameters,
     _reference_statistics,

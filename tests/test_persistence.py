@@ -26,7 +26,7 @@ from sklearn_acil import (
     make_place_recognizer,
 )
 from sklearn_acil._spatial import SpatialQuantizer
-from sklearn_acil.persistence import TRUSTED_TYPES, trusted_types
+from sklearn_acil.persistence import _MOVED_TYPES, TRUSTED_TYPES, trusted_types
 
 sio = pytest.importorskip("skops.io")
 from skops.io.exceptions import UntrustedTypesFoundException  # noqa: E402
@@ -200,8 +200,33 @@ def test_trusted_types_are_what_skops_reports_for_our_estimators():
     reported = set()
     for data in _fitted_dumps():
         reported |= set(sio.get_untrusted_types(data=data))
-    assert reported == set(TRUSTED_TYPES)
+    assert reported == set(TRUSTED_TYPES) - set(_MOVED_TYPES)
     assert trusted_types() == sorted(TRUSTED_TYPES)
+
+
+@pytest.mark.parametrize("how", ["pickle", "skops"])
+@pytest.mark.parametrize("old_path", _MOVED_TYPES)
+def test_aligner_saved_under_its_old_module_path_loads_and_continues(old_path, how, monkeypatch):
+    """A file saved before the aligners moved to sklearn_acil.alignment names their old path."""
+    old_module, name = old_path.rsplit(".", 1)
+    make, learn, output = NUMPY_CASES[name]
+    X, _, tasks = _tasks()
+    uninterrupted, est = make(), make()
+    expected = [learn(uninterrupted, Xt, yt, t) for t, (Xt, yt) in enumerate(tasks)][1:]
+    learn(est, *tasks[0], 0)
+    with monkeypatch.context() as patch:
+        patch.setattr(type(est), "__module__", old_module)
+        data = pickle.dumps(est) if how == "pickle" else sio.dumps(est)
+    if how == "pickle":
+        assert old_module.encode() in data
+        est = pickle.loads(data)
+    else:
+        assert old_path in sio.get_untrusted_types(data=data)
+        est = sio.loads(data, trusted=trusted_types())
+    assert type(est) is type(uninterrupted)
+    got = [learn(est, Xt, yt, t) for t, (Xt, yt) in enumerate(tasks) if t > 0]
+    for got, want in zip(got + output(est, X), expected + output(uninterrupted, X), strict=True):
+        assert np.array_equal(np.asarray(got), np.asarray(want))
 
 
 def test_every_numpy_estimator_of_the_package_is_trusted():

@@ -13,8 +13,13 @@ from sklearn.preprocessing import Normalizer, StandardScaler
 from sklearn.random_projection import GaussianRandomProjection
 from sklearn.svm import SVC
 
-from sklearn_acil import ACILClassifier, SessionAligner, SLAMClassifier
-from sklearn_acil._alignment import AnalyticDomainAdapter, MomentAligner
+from sklearn_acil import (
+    ACILClassifier,
+    AnalyticDomainAdapter,
+    MomentAligner,
+    SessionAligner,
+    SLAMClassifier,
+)
 from sklearn_acil._pipeline import IncrementalPipeline, make_incremental_pipeline
 
 

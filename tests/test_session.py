@@ -10,7 +10,7 @@ from sklearn.exceptions import NotFittedError
 from sklearn.linear_model import RidgeClassifier
 
 from sklearn_acil import ACILClassifier, SessionAligner, make_incremental_pipeline
-from sklearn_acil._session import OnlineSession
+from sklearn_acil.alignment import OnlineSession
 
 EPS = 1e-5
 

@@ -52,7 +52,7 @@ EQUIVALENT = [
     # Not solve_triangular(..., lower=True) of _lower_solver: its default is lower=False.
     ("*", ".*", lambda r, a: "lower=0" in r and _same_without("lower")(r, a),
      "lower=0 is the default of scipy's BLAS and LAPACK wrappers (?syrk, ?symm, ?trtri, ?potrf, ?potrs)"),
-    ("sklearn_acil._alignment", "_geometric_projection", _same_without("assume_a"),
+    ("sklearn_acil.alignment._task", "_solve_positive_definite", _same_without("assume_a"),
      "a general LU solve of the SPD prototype Gram gives the Cholesky solve's answer to rounding"),
     ("sklearn_acil._rls", "woodbury_update", _same_without("assume_a"),
      "a general LU solve of the SPD capacitance I + eta X K X^T gives the Cholesky solve's answer to rounding"),
@@ -161,11 +161,11 @@ EQUIVALENT = [
      "sklearn's normalize defaults to axis=1"),
     ("sklearn_acil._targets", "cosine_logits", _same_without("norm"),
      "sklearn's normalize defaults to norm='l2'"),
-    ("sklearn_acil._alignment", "_class_prototypes", _same_without("dtype"),
+    ("sklearn_acil.alignment._task", "_class_prototypes", _same_without("dtype"),
      "X is always the float64 copy, and np.zeros defaults to float64"),
-    ("sklearn_acil._alignment", "_partial_fit_transform", _replaced("_learn_first_call(X64, y)", "_learn_first_call(X64, None)"),
+    ("sklearn_acil.alignment._base", "_TaskAligner._learn_call", _replaced("_learn_first_call(X, y)", "_learn_first_call(X, None)"),
      "the first call stores moments only; no first-call learner reads y"),
-    ("sklearn_acil._alignment", "_learn_first_call", _replaced("_learn_first_call(X, y)", "_learn_first_call(X, None)"),
+    ("sklearn_acil.alignment._task", "_learn_first_call", _replaced("_learn_first_call(X, y)", "_learn_first_call(X, None)"),
      "the first call stores moments only; no first-call learner reads y"),
     ("sklearn_acil._rls", "add_statistics", lambda r, a: r.startswith("def add_statistics(")
      and _strip_keyword(r, "form") == _strip_keyword(a, "form"),

@@ -30,7 +30,11 @@ def docs_url():
 def _url_parameters(estimator):
     # The page of the name the package exports (sklearn_acil.MomentAligner), wherever
     # the class is defined (sklearn_acil.alignment._task).
-    return {"base": docs_url(), "estimator_module": estimator._doc_link_module, "estimator_name": type(estimator).__name__}
+    return {
+        "base": docs_url(),
+        "estimator_module": estimator._doc_link_module,
+        "estimator_name": type(estimator).__name__,
+    }
 
 
 def link_to_api_pages(namespace):

@@ -176,6 +176,12 @@ class _StreamingAligner(OneToOneFeatureMixin, TransformerMixin, BaseEstimator):
         -------
         X_out : array of shape (n_samples, n_features)
             The rows, in the input's float dtype, namespace and device.
+
+        Raises
+        ------
+        ValueError
+            If the moments the aligner takes of the rows overflow float64
+            (entries of about 1e154 or more): rescale the features.
         """
         check_is_fitted(self)
         checked_params(self, self._TRANSFORM_PARAMS, "transform")

@@ -148,8 +148,9 @@ class SessionAligner(_StreamingAligner):
     such as Apple's MPS). numpy rows run the same numpy code, dispatch or not.
     pickle and joblib keep the arrays where they are; scikit-learn's
     ``sklearn.utils._array_api.move_estimator_to(aligner, numpy, "cpu")`` (the
-    move its error message suggests) gives the numpy aligner, for skops say.
-    An :class:`~sklearn_acil.alignment.OnlineSession` follows its aligner's namespace and device.
+    move its error message suggests) gives the numpy aligner, for skops say. An
+    :class:`~sklearn_acil.alignment.OnlineSession` follows its aligner's namespace
+    and device.
 
     Examples
     --------

@@ -13,7 +13,7 @@ from numbers import Real
 
 import numpy as np
 from scipy import linalg
-from sklearn.utils._array_api import _is_numpy_namespace, move_to
+from sklearn.utils._array_api import move_to
 from sklearn.utils._param_validation import Interval
 
 from .._array_api import add_to_diagonal, device, namespace
@@ -30,7 +30,7 @@ def _label_codes(y, xp, target_device):
     which only numpy holds); only the integer codes move to the rows' namespace.
     """
     labels, codes = namespace(y).unique_inverse(y)
-    if not (isinstance(codes, np.ndarray) and _is_numpy_namespace(xp)):
+    if not (isinstance(codes, np.ndarray) and xp is np):
         codes = move_to(codes, xp=xp, device=target_device)
     return codes, labels.shape[0]
 
@@ -47,7 +47,7 @@ def _class_prototypes(X, y):
     """
     xp = namespace(X)
     codes, n_labels = _label_codes(y, xp, device(X))
-    if _is_numpy_namespace(xp):
+    if xp is np:
         counts = np.bincount(codes, minlength=n_labels)
         sums = np.zeros((n_labels, X.shape[1]), dtype=X.dtype)
         np.add.at(sums, codes, X)
@@ -63,7 +63,7 @@ def _solve_positive_definite(matrix, rhs, xp):
     numpy uses LAPACK's Cholesky solver through scipy; the array API standard has
     a general ``linalg.solve`` only, which is exact for this small C x C system too.
     """
-    if _is_numpy_namespace(xp):
+    if xp is np:
         return linalg.solve(matrix, rhs, assume_a="pos")
     return xp.linalg.solve(matrix, rhs)
 
@@ -282,7 +282,8 @@ class AnalyticDomainAdapter(MomentAligner):
 
     def _learn_first_call(self, X, y):
         aligned, fitted = super()._learn_first_call(X, y)
-        fitted["geometric_projection_"] = namespace(X).eye(X.shape[1], dtype=X.dtype, device=device(X))
+        identity = namespace(X).eye(X.shape[1], dtype=X.dtype, device=device(X))
+        fitted["geometric_projection_"] = identity
         return aligned, fitted
 
     def _learn_later_call(self, X, y):

@@ -21,7 +21,7 @@ from .._validation import checked_params
 
 
 def _as_float(X, xp):
-    """The validated rows in the widest float dtype of their device (float64 but on MPS)."""
+    """The validated rows in float64, or float32 on a device without it (Apple's MPS)."""
     return xp.astype(X, _max_precision_float_dtype(xp, device(X)), copy=False)
 
 

@@ -97,6 +97,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from ._buffer import ReplayBuffer
+from ._streaming import grow_rows
 
 __all__ = [
     "BaseContinualClassifier",
@@ -639,9 +640,7 @@ class BaseContinualClassifier(NeuralNetClassifier):
                 elif len(new_classes) > len(self.classes_):
                     position = np.searchsorted(new_classes, self.classes_)
                     self.classes_ = new_classes
-                    grown = np.zeros(len(new_classes), dtype=bool)
-                    grown[position] = self.seen_mask_
-                    self.seen_mask_ = grown
+                    self.seen_mask_ = grow_rows(self.seen_mask_, position, len(new_classes))
                     self.remap_classes(position, len(new_classes))
                 y_enc = np.searchsorted(self.classes_, y)
                 yt = torch.as_tensor(y_enc, dtype=torch.int64, device=self.device)

@@ -151,9 +151,7 @@ class StreamingClassifier(ClassifierMixin, BaseEstimator):
         new_classes = unique_labels(*parts)
         position = np.searchsorted(new_classes, old_classes)
         codes = np.searchsorted(new_classes, y)
-        count = np.zeros(new_classes.size, dtype=np.int64)
-        if not first_call:
-            count[position] = self.class_count_
+        count = self._previous_counts(position, new_classes.size)
         count += np.bincount(codes, minlength=new_classes.size)
         state = self._update(X, codes, position, new_classes.size)
         for name, value in state.items():
@@ -182,12 +180,13 @@ class StreamingClassifier(ClassifierMixin, BaseEstimator):
             return np.zeros(n_classes, dtype=np.int64)
         return grow_rows(self.class_count_, position, n_classes)
 
-    def _learned(self):
-        return self.class_count_ > 0
+    def _query_scores(self, X):
+        """The (n_samples, n_classes) scores of query rows ``X``, validated here.
 
-    def _masked(self, scores):
-        """Scores of classes without a training row set to ``-inf``: never the arg-max."""
-        return np.where(self._learned(), scores, -np.inf)
+        Classes without a training row get ``-inf``: never the arg-max, probability 0.
+        """
+        scores = self._scores(self._validate_query(X))
+        return np.where(self.class_count_ > 0, scores, -np.inf)
 
     @available_if(_has_scores)
     def decision_function(self, X):
@@ -205,7 +204,7 @@ class StreamingClassifier(ClassifierMixin, BaseEstimator):
             With two classes, sklearn's binary convention: the second class's score
             minus the first's.
         """
-        scores = self._masked(self._scores(self._validate_query(X)))
+        scores = self._query_scores(X)
         if scores.shape[1] == 2:
             return scores[:, 1] - scores[:, 0]
         return scores
@@ -227,7 +226,7 @@ class StreamingClassifier(ClassifierMixin, BaseEstimator):
         ndarray of shape (n_samples,)
             Predicted labels.
         """
-        scores = self._masked(self._scores(self._validate_query(X)))
+        scores = self._query_scores(X)
         return self.classes_[np.argmax(scores, axis=1)]
 
     def _validate_query(self, X):

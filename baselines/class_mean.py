@@ -1,6 +1,5 @@
 """Nearest class mean: the running mean of each class's rows, the nearest mean wins."""
 
-import numpy as np
 from sklearn.metrics.pairwise import euclidean_distances
 from sklearn.preprocessing import normalize
 from sklearn.utils._param_validation import StrOptions

@@ -9,6 +9,7 @@ from sklearn.utils._param_validation import Interval, StrOptions
 from torch.nn import functional as F
 
 from ._base import BaseContinualClassifier, _scale_hint, masked_cross_entropy
+from ._streaming import grow_rows
 
 __all__ = ["DERClassifier", "bias_correct", "independent_buffer_augmentation"]
 
@@ -217,9 +218,7 @@ class DERClassifier(BaseContinualClassifier):
     def remap_classes(self, position, n_classes):
         super().remap_classes(position, n_classes)
         self.buffer_.remap_classes(position, n_classes)
-        grown = np.zeros(n_classes, dtype=bool)
-        grown[position] = self.bic_mask_
-        self.bic_mask_ = grown
+        self.bic_mask_ = grow_rows(self.bic_mask_, position, n_classes)
 
     def _replay(self):
         """The rows of one buffer draw, augmented when IBA is on."""

@@ -15,12 +15,12 @@ module-level functions below.
 import math
 import numbers
 
-import numpy as np
 import torch
 from sklearn.utils._param_validation import Interval
 from torch import nn
 
 from ._base import BaseContinualClassifier
+from ._streaming import grow_rows
 
 __all__ = [
     "DualLoRAClassifier",
@@ -415,10 +415,9 @@ class DualLoRAClassifier(BaseContinualClassifier):
 
     def remap_classes(self, position, n_classes):
         super().remap_classes(position, n_classes)
-        for i, mask in enumerate(self.task_class_masks_):
-            grown = np.zeros(n_classes, dtype=bool)
-            grown[position] = mask
-            self.task_class_masks_[i] = grown
+        self.task_class_masks_ = [
+            grow_rows(mask, position, n_classes) for mask in self.task_class_masks_
+        ]
 
     def begin_task(self, X, y):
         lora = self.module_.lora

@@ -7,12 +7,12 @@ schedule of ``s``); the skorch estimator below only decides when each is applied
 
 import numbers
 
-import numpy as np
 import torch
 from sklearn.utils._param_validation import Interval
 from torch import nn
 
 from ._base import BaseContinualClassifier, masked_logits
+from ._streaming import grow_rows
 
 __all__ = [
     "HATClassifier",
@@ -368,10 +368,9 @@ class HATClassifier(BaseContinualClassifier):
 
     def remap_classes(self, position, n_classes):
         super().remap_classes(position, n_classes)
-        for i, mask in enumerate(self.task_class_masks_):
-            grown = np.zeros(n_classes, dtype=bool)
-            grown[position] = mask
-            self.task_class_masks_[i] = grown
+        self.task_class_masks_ = [
+            grow_rows(mask, position, n_classes) for mask in self.task_class_masks_
+        ]
 
     # ------------------------------------------------------------------ one step
 

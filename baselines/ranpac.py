@@ -177,4 +177,4 @@ class RanPAC(StreamingClassifier):
         ndarray of shape (n_samples, n_classes)
             The row's largest entry is its confidence (max-softmax).
         """
-        return softmax(self._masked(self._scores(self._validate_query(X))), axis=1)
+        return softmax(self._query_scores(X), axis=1)

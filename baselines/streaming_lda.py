@@ -147,4 +147,4 @@ class StreamingLDA(StreamingClassifier):
             The softmax of the linear discriminants over the learned classes (as
             Hayes & Kanan's code gives it). The row's largest entry is its confidence.
         """
-        return softmax(self._masked(self._scores(self._validate_query(X))), axis=1)
+        return softmax(self._query_scores(X), axis=1)

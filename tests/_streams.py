@@ -1,8 +1,10 @@
-"""Small synthetic class streams shared by the baseline tests.
+"""Small synthetic class streams shared by the tests, and checks every neural baseline passes.
 
 Test modules import these by name (``from _streams import stream``): pytest puts
 ``tests/`` on ``sys.path`` (rootdir-relative imports).
 """
+
+import pickle
 
 import numpy as np
 
@@ -10,12 +12,20 @@ import numpy as np
 STREAM_PARAMS = dict(hidden_units=32, max_epochs=10, batch_size=32, lr=3e-3, random_state=0)
 
 
-def blobs(*, n_classes=6, n_per_class=40, n_features=10, scale=3.0, seed=0):
-    """Unit-variance Gaussian rows round ``scale``-spread random centres, sorted by class."""
+def blobs(*, n_classes=6, n_per_class=40, n_rows=None, n_features=10, scale=3.0, noise=1.0, seed=0):
+    """Gaussian rows of standard deviation ``noise`` round ``scale``-spread random centres.
+
+    Sorted by class, ``n_per_class`` rows each; with ``n_rows``, that many rows whose
+    labels are drawn uniformly at random instead. ``seed`` may be a
+    ``numpy.random.Generator``, which then goes on to serve the caller's own draws.
+    """
     rng = np.random.default_rng(seed)
     centers = scale * rng.normal(size=(n_classes, n_features))
-    y = np.repeat(np.arange(n_classes), n_per_class)
-    return centers[y] + rng.normal(size=(len(y), n_features)), y
+    if n_rows is None:
+        y = np.repeat(np.arange(n_classes), n_per_class)
+    else:
+        y = rng.integers(0, n_classes, size=n_rows)
+    return centers[y] + noise * rng.normal(size=(len(y), n_features)), y
 
 
 def stream(seed=0):
@@ -70,3 +80,31 @@ def check_learns_at_any_input_scale(make, X, y, min_score):
     with pytest.raises(FloatingPointError, match="input scale"):
         two_tasks(raw, 1e3)
     assert not hasattr(raw, "classes_")
+
+
+def _streamed(make, X, y, tasks, classes=None):
+    """``make()`` after one ``partial_fit`` call per row mask of ``tasks``."""
+    clf = make()
+    for rows in tasks:
+        clf.partial_fit(X[rows], y[rows], classes=classes)
+    return clf
+
+
+def check_seeded_runs_are_identical(make, X, y, tasks):
+    """Two estimators built by ``make()`` and fed the same calls predict alike, to the bit."""
+    a = _streamed(make, X, y, tasks)
+    b = _streamed(make, X, y, tasks)
+    np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))
+
+
+def check_pickle_mid_stream_continues_identically(make, X, y, first, later, classes=None):
+    """A pickle taken after the call on rows ``first`` learns the ``later`` calls as the original.
+
+    ``classes`` is declared at the first call only.
+    """
+    a = _streamed(make, X, y, [first], classes=classes)
+    b = pickle.loads(pickle.dumps(a))
+    for clf in (a, b):
+        for rows in later:
+            clf.partial_fit(X[rows], y[rows])
+    np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))

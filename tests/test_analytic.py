@@ -25,16 +25,15 @@ from sklearn_acil._mixture import partition_temperature, responsibilities
 from scipy.special import softmax
 
 from sklearn_acil._targets import eta_gmm, eta_hinf
+from _streams import blobs
 
 N_CLASSES = 12
 
 
 def _stream(seed=0, n_rows=360, n_features=10):
-    rng = np.random.default_rng(seed)
-    centers = rng.normal(size=(N_CLASSES, n_features))
-    y = rng.integers(0, N_CLASSES, size=n_rows)
-    X = centers[y] + 0.6 * rng.normal(size=(n_rows, n_features))
-    return X, y
+    return blobs(
+        n_classes=N_CLASSES, n_rows=n_rows, n_features=n_features, scale=1.0, noise=0.6, seed=seed
+    )
 
 
 def _relative(a, b):
@@ -275,30 +274,26 @@ def test_persistence_mid_stream_continues_identically(dump, tmp_path):
     assert np.array_equal(est.decision_function(X), copy.decision_function(X))
 
 
-def test_long_stream_stays_on_the_closed_form():
-    rng = np.random.default_rng(15)
-    n_rows, d = 1_000_000, 8
+def _check_long_stream_stays_on_the_closed_form(solver, seed, n_rows, n_calls):
+    """``n_calls`` equal calls of 8-d rows: the weights are the joint ridge's, no drift."""
+    rng = np.random.default_rng(seed)
+    d = 8
     X = rng.normal(size=(n_rows, d))
     y = rng.integers(0, 4, size=n_rows)
-    est = ACILClassifier(solver="cholesky")
-    for rows in np.array_split(np.arange(n_rows), 100):
+    est = ACILClassifier(solver=solver)
+    for rows in np.array_split(np.arange(n_rows), n_calls):
         est.partial_fit(X[rows], y[rows], classes=np.arange(4))
     Z = normalize(X)
     expected = np.linalg.solve(0.1 * np.eye(d) + Z.T @ Z, Z.T @ np.eye(4)[y])
     assert _relative(est._snapshot.weights()[0], expected) < 1e-8
+
+
+def test_long_stream_stays_on_the_closed_form():
+    _check_long_stream_stays_on_the_closed_form("cholesky", seed=15, n_rows=1_000_000, n_calls=100)
 
 
 def test_long_woodbury_stream_stays_on_the_closed_form():
-    rng = np.random.default_rng(16)
-    n_rows, d = 200_000, 8
-    X = rng.normal(size=(n_rows, d))
-    y = rng.integers(0, 4, size=n_rows)
-    est = ACILClassifier(solver="woodbury")
-    for rows in np.array_split(np.arange(n_rows), 1000):
-        est.partial_fit(X[rows], y[rows], classes=np.arange(4))
-    Z = normalize(X)
-    expected = np.linalg.solve(0.1 * np.eye(d) + Z.T @ Z, Z.T @ np.eye(4)[y])
-    assert _relative(est._snapshot.weights()[0], expected) < 1e-8
+    _check_long_stream_stays_on_the_closed_form("woodbury", seed=16, n_rows=200_000, n_calls=1000)
 
 
 # --- bad input: the right error, and nothing changed -----------------------------
@@ -420,11 +415,10 @@ def test_row_scale_does_not_change_learning_or_predictions(name, scale):
 
 def _growing_calls(n_calls=20, per_call=2, n_features=16, seed=22):
     """``n_calls`` calls, each bringing ``per_call`` new classes (never declared)."""
-    rng = np.random.default_rng(seed)
     n_classes = n_calls * per_call
-    centers = rng.normal(size=(n_classes, n_features))
-    y = np.repeat(np.arange(n_classes), 15)
-    X = centers[y] + 0.4 * rng.normal(size=(len(y), n_features))
+    X, y = blobs(
+        n_classes=n_classes, n_per_class=15, n_features=n_features, scale=1.0, noise=0.4, seed=seed
+    )
     calls = [(X[y // per_call == t], y[y // per_call == t]) for t in range(n_calls)]
     return calls, X[::3]
 

@@ -15,22 +15,13 @@ from sklearn.preprocessing import normalize
 from sklearn_acil import VARIANT_NAMES, ACILClassifier, AnalyticClassifier, make_variant
 from sklearn_acil._mixture import partition_temperature, responsibilities
 from sklearn_acil._targets import eta_gmm, eta_hinf
-from test_analytic import _teacher_targets
+from test_analytic import N_CLASSES, _stream, _teacher_targets
 
-N_CLASSES = 12
 CLASSES = np.arange(N_CLASSES)
 SOLVERS = ["auto", "cholesky", "woodbury"]
 # Variants whose Gram factor is the same for every call: whole calls unlearn exactly.
 CONSTANT_ETA = ["vanilla", "uacil", "hacil", "u+h"]
 WITH_ETA_GMM = ["gmm-acil", "u+g", "g+h", "slam"]
-
-
-def _stream(seed=0, n_rows=360, n_features=10):
-    rng = np.random.default_rng(seed)
-    centers = rng.normal(size=(N_CLASSES, n_features))
-    y = rng.integers(0, N_CLASSES, size=n_rows)
-    X = centers[y] + 0.6 * rng.normal(size=(n_rows, n_features))
-    return X, y
 
 
 def _tasks(y, n_tasks=4):

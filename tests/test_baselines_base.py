@@ -1,6 +1,5 @@
 """The shared skorch base of the neural baselines: label encoding, masked head, task protocol."""
 
-import pickle
 from functools import partial
 
 import numpy as np
@@ -14,9 +13,8 @@ import _streams
 from _check_instances import NET_SMALL
 
 
-def small(**params):
-    """A configuration fast enough for sklearn's checks (a few hundred rows)."""
-    return BaseContinualClassifier(**{**NET_SMALL, **params})
+# A configuration fast enough for sklearn's checks (a few hundred rows).
+small = partial(BaseContinualClassifier, **NET_SMALL)
 
 
 blobs = partial(_streams.blobs, n_features=8)
@@ -165,11 +163,9 @@ def test_max_epochs_per_task():
 
 def test_pickle_mid_stream_continues_identically():
     X, y = blobs()
-    a = small(dropout=0.2).partial_fit(X[y < 3], y[y < 3], classes=np.arange(6))
-    b = pickle.loads(pickle.dumps(a))
-    a.partial_fit(X[y >= 3], y[y >= 3])
-    b.partial_fit(X[y >= 3], y[y >= 3])
-    np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))
+    _streams.check_pickle_mid_stream_continues_identically(
+        partial(small, dropout=0.2), X, y, y < 3, [y >= 3], classes=np.arange(6)
+    )
 
 
 def test_hooks_run_around_each_task_with_the_masks_set():

@@ -18,13 +18,14 @@ from sklearn_acil._call_statistics import (
     teacher_sums,
 )
 from sklearn_acil._state import AnalyticState
+from _streams import blobs
 
 
 def _call(seed=0, n_rows=120, n_features=9, n_classes=5):
     rng = np.random.default_rng(seed)
-    centers = rng.normal(size=(n_classes, n_features))
-    y = rng.integers(0, n_classes, size=n_rows)
-    X = centers[y] + 0.5 * rng.normal(size=(n_rows, n_features))
+    X, y = blobs(
+        n_classes=n_classes, n_rows=n_rows, n_features=n_features, scale=1.0, noise=0.5, seed=rng
+    )
     weights = rng.integers(0, 3, size=n_rows).astype(float)
     return X, y, weights
 

@@ -1,6 +1,5 @@
 """CL-SLAM: expert restarted from the generalizer, generalizer replays, both evaluable."""
 
-import pickle
 from functools import partial
 
 import numpy as np
@@ -9,11 +8,14 @@ import torch
 from baselines import CLSLAMClassifier
 
 from _check_instances import CLSLAM_SMALL
-from _streams import blobs
+from _streams import (
+    blobs,
+    check_pickle_mid_stream_continues_identically,
+    check_seeded_runs_are_identical,
+)
 
 
-def small(**params):
-    return CLSLAMClassifier(**{**CLSLAM_SMALL, **params})
+small = partial(CLSLAMClassifier, **CLSLAM_SMALL)
 
 
 stream = partial(blobs, n_classes=9, n_per_class=60, scale=2.5)
@@ -89,19 +91,10 @@ def test_predict_with_chooses_the_network():
 
 def test_seeded_runs_are_identical():
     X, y = stream()
-    a, b = small(), small()
-    for rows in tasks(y):
-        a.partial_fit(X[rows], y[rows])
-        b.partial_fit(X[rows], y[rows])
-    np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))
+    check_seeded_runs_are_identical(small, X, y, tasks(y))
 
 
 def test_pickle_mid_stream_continues_identically():
     X, y = stream()
-    a = small()
     first, second, _ = tasks(y)
-    a.partial_fit(X[first], y[first])
-    b = pickle.loads(pickle.dumps(a))
-    a.partial_fit(X[second], y[second])
-    b.partial_fit(X[second], y[second])
-    np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))
+    check_pickle_mid_stream_continues_identically(small, X, y, first, [second])

@@ -19,6 +19,7 @@ from sklearn.preprocessing import normalize
 from sklearn.random_projection import GaussianRandomProjection
 
 from sklearn_acil import ACILClassifier, SLAMClassifier, make_variant
+from _streams import blobs
 
 dask = pytest.importorskip("dask")
 da = pytest.importorskip("dask.array")
@@ -55,9 +56,9 @@ def in_process():
 
 def _stream(seed=0, n_rows=390):
     rng = np.random.default_rng(seed)
-    centers = rng.normal(size=(N_CLASSES, N_FEATURES))
-    y = rng.integers(0, N_CLASSES, size=n_rows)
-    X = centers[y] + 0.6 * rng.normal(size=(n_rows, N_FEATURES))
+    X, y = blobs(
+        n_classes=N_CLASSES, n_rows=n_rows, n_features=N_FEATURES, scale=1.0, noise=0.6, seed=rng
+    )
     weights = rng.integers(0, 3, size=n_rows).astype(np.float64)
     return X, y, weights
 

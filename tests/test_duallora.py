@@ -1,6 +1,6 @@
 """DualLoRA on 1-D features: SVD bases, projected orthogonal adapter, dynamic memory."""
 
-import pickle
+from functools import partial
 
 import numpy as np
 import pytest
@@ -15,19 +15,18 @@ from baselines.duallora import (
 )
 
 from _check_instances import DUALLORA_SMALL
-from _streams import check_learns_at_any_input_scale
+from _streams import (
+    blobs,
+    check_learns_at_any_input_scale,
+    check_pickle_mid_stream_continues_identically,
+    check_seeded_runs_are_identical,
+)
 
 
-def small(**params):
-    return DualLoRAClassifier(**{**DUALLORA_SMALL, **params})
+small = partial(DualLoRAClassifier, **DUALLORA_SMALL)
 
 
-def stream(n_classes=8, n_per_class=40, n_features=24, seed=0):
-    """Classes whose rows live near class-specific low-dimensional subspaces."""
-    rng = np.random.default_rng(seed)
-    centers = 2 * rng.normal(size=(n_classes, n_features))
-    y = np.repeat(np.arange(n_classes), n_per_class)
-    return centers[y] + 0.5 * rng.normal(size=(len(y), n_features)), y
+stream = partial(blobs, n_classes=8, n_features=24, scale=2.0, noise=0.5)
 
 
 def energy_share(X, basis):
@@ -150,9 +149,7 @@ def test_new_label_between_known_ones_keeps_task_classes():
 
 def test_seeded_runs_are_identical():
     X, y = stream()
-    a = small().partial_fit(X[y < 4], y[y < 4]).partial_fit(X[y >= 4], y[y >= 4])
-    b = small().partial_fit(X[y < 4], y[y < 4]).partial_fit(X[y >= 4], y[y >= 4])
-    np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))
+    check_seeded_runs_are_identical(small, X, y, [y < 4, y >= 4])
 
 
 @pytest.mark.parametrize("energy", [0.5, 0.95, 1.0])
@@ -164,11 +161,9 @@ def test_basis_energy_threshold(energy):
 
 def test_pickle_mid_stream_continues_identically():
     X, y = stream()
-    a = small().partial_fit(X[y < 4], y[y < 4], classes=np.arange(8))
-    b = pickle.loads(pickle.dumps(a))
-    a.partial_fit(X[y >= 4], y[y >= 4])
-    b.partial_fit(X[y >= 4], y[y >= 4])
-    np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))
+    check_pickle_mid_stream_continues_identically(
+        small, X, y, y < 4, [y >= 4], classes=np.arange(8)
+    )
 
 
 def test_input_scaling_lets_the_defaults_learn_at_any_input_scale():

@@ -1,7 +1,6 @@
 """HAT (PureHATNet): gates, compensation, gradient protection, class-incremental inference."""
 
 import math
-import pickle
 from functools import partial
 
 import numpy as np
@@ -18,11 +17,15 @@ from baselines.hat import (
 )
 
 from _check_instances import HAT_SMALL
-from _streams import blobs, check_learns_at_any_input_scale
+from _streams import (
+    blobs,
+    check_learns_at_any_input_scale,
+    check_pickle_mid_stream_continues_identically,
+    check_seeded_runs_are_identical,
+)
 
 
-def small(**params):
-    return HATClassifier(**{**HAT_SMALL, **params})
+small = partial(HATClassifier, **HAT_SMALL)
 
 
 stream = partial(blobs, n_classes=8, n_features=12, scale=2.0)
@@ -147,18 +150,14 @@ def test_one_embedding_per_task_and_old_embeddings_frozen():
 
 def test_seeded_runs_are_identical():
     X, y = stream()
-    a = small().partial_fit(X[y < 4], y[y < 4]).partial_fit(X[y >= 4], y[y >= 4])
-    b = small().partial_fit(X[y < 4], y[y < 4]).partial_fit(X[y >= 4], y[y >= 4])
-    np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))
+    check_seeded_runs_are_identical(small, X, y, [y < 4, y >= 4])
 
 
 def test_pickle_mid_stream_continues_identically():
     X, y = stream()
-    a = small().partial_fit(X[y < 4], y[y < 4], classes=np.arange(8))
-    b = pickle.loads(pickle.dumps(a))
-    a.partial_fit(X[y >= 4], y[y >= 4])
-    b.partial_fit(X[y >= 4], y[y >= 4])
-    np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))
+    check_pickle_mid_stream_continues_identically(
+        small, X, y, y < 4, [y >= 4], classes=np.arange(8)
+    )
 
 
 def test_input_scaling_lets_the_defaults_learn_at_any_input_scale():

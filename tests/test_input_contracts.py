@@ -18,13 +18,19 @@ def _two_calls(dtype):
     return X1.astype(dtype), X2.astype(dtype), y
 
 
+def _aligned(cls, inference, X1, X2, y):
+    """An aligner fed both calls and its outputs: each call's, then the second call's again."""
+    aligner = cls(inference=inference)
+    outputs = [aligner.partial_fit_transform(X1, y), aligner.partial_fit_transform(X2, y)]
+    outputs.append(aligner.transform(X2))
+    return aligner, outputs
+
+
 @pytest.mark.parametrize("cls", ALIGNERS)
 @pytest.mark.parametrize("inference", ["identity", "batch"])
 def test_integer_input_is_aligned_as_float64(cls, inference):
     X1, X2, y = _two_calls(np.int64)
-    aligner = cls(inference=inference)
-    outputs = [aligner.partial_fit_transform(X1, y), aligner.partial_fit_transform(X2, y)]
-    outputs.append(aligner.transform(X2))
+    _, outputs = _aligned(cls, inference, X1, X2, y)
     assert all(out.dtype == np.float64 for out in outputs)
     np.testing.assert_array_equal(outputs[0], X1.astype(np.float64))
 
@@ -33,9 +39,7 @@ def test_integer_input_is_aligned_as_float64(cls, inference):
 @pytest.mark.parametrize("inference", ["identity", "batch"])
 def test_float32_input_stays_float32_in_every_mode(cls, inference):
     X1, X2, y = _two_calls(np.float32)
-    aligner = cls(inference=inference)
-    outputs = [aligner.partial_fit_transform(X1, y), aligner.partial_fit_transform(X2, y)]
-    outputs.append(aligner.transform(X2))
+    aligner, outputs = _aligned(cls, inference, X1, X2, y)
     assert all(out.dtype == np.float32 for out in outputs)
     # Computed in float64, then rounded once: the same as aligning the float64 copy.
     reference = cls(inference=inference)

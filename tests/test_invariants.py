@@ -9,6 +9,7 @@ refitted on every call; the Woodbury state drifting off exact symmetry.
 import numpy as np
 import pytest
 from _oracle import Params, component_statistics, l2_columns, l2_rows, single_component_logits
+from _streams import blobs
 from sklearn.decomposition import PCA
 from sklearn.random_projection import GaussianRandomProjection
 
@@ -21,10 +22,9 @@ from sklearn_acil import (
 
 
 def _blobs(seed, n_classes, n_rows=200, n_features=6, spread=0.5):
-    rng = np.random.default_rng(seed)
-    centers = rng.normal(size=(n_classes, n_features))
-    y = rng.integers(0, n_classes, size=n_rows)
-    return centers[y] + spread * rng.normal(size=(n_rows, n_features)), y
+    return blobs(
+        n_classes=n_classes, n_rows=n_rows, n_features=n_features, scale=1.0, noise=spread, seed=seed
+    )
 
 
 def _relative(a, b):

@@ -11,6 +11,7 @@ Gram and cross statistics of each component, which any mixture logits are built 
 import numpy as np
 import pytest
 from _oracle import Params, component_statistics, single_component_logits, softmax
+from _streams import blobs
 from sklearn.random_projection import GaussianRandomProjection
 
 from sklearn_acil import AnalyticClassifier, make_variant
@@ -19,11 +20,9 @@ N_CLASSES = 9
 
 
 def _stream(seed, n_rows=240, n_features=7):
-    rng = np.random.default_rng(seed)
-    centers = rng.normal(size=(N_CLASSES, n_features))
-    y = rng.integers(0, N_CLASSES, size=n_rows)
-    X = centers[y] + 0.7 * rng.normal(size=(n_rows, n_features))
-    return X, y
+    return blobs(
+        n_classes=N_CLASSES, n_rows=n_rows, n_features=n_features, scale=1.0, noise=0.7, seed=seed
+    )
 
 
 def _relative(a, b):

@@ -1,6 +1,5 @@
 """PROL on 1-D features: key isolation across tasks and the three regularizers."""
 
-import pickle
 from functools import partial
 
 import numpy as np
@@ -18,11 +17,14 @@ from baselines.prol import (
 )
 
 from _check_instances import PROL_SMALL
-from _streams import blobs
+from _streams import (
+    blobs,
+    check_pickle_mid_stream_continues_identically,
+    check_seeded_runs_are_identical,
+)
 
 
-def small(**params):
-    return PROLClassifier(**{**PROL_SMALL, **params})
+small = partial(PROLClassifier, **PROL_SMALL)
 
 
 stream = partial(blobs, n_classes=8, n_features=12, scale=2.0)
@@ -165,18 +167,14 @@ def test_new_label_between_known_ones_reindexes_the_class_parameters():
 
 def test_seeded_runs_are_identical():
     X, y = stream()
-    a = small().partial_fit(X[y < 4], y[y < 4]).partial_fit(X[y >= 4], y[y >= 4])
-    b = small().partial_fit(X[y < 4], y[y < 4]).partial_fit(X[y >= 4], y[y >= 4])
-    np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))
+    check_seeded_runs_are_identical(small, X, y, [y < 4, y >= 4])
 
 
 def test_pickle_mid_stream_continues_identically():
     X, y = stream()
-    a = small().partial_fit(X[y < 4], y[y < 4], classes=np.arange(8))
-    b = pickle.loads(pickle.dumps(a))
-    a.partial_fit(X[y >= 4], y[y >= 4])
-    b.partial_fit(X[y >= 4], y[y >= 4])
-    np.testing.assert_array_equal(a.predict_proba(X), b.predict_proba(X))
+    check_pickle_mid_stream_continues_identically(
+        small, X, y, y < 4, [y >= 4], classes=np.arange(8)
+    )
 
 
 def _digits_stream():

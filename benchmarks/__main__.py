@@ -276,7 +276,7 @@ def _check_numbers(args):
 def _check_output_directory(out):
     """Create ``out`` and write a file into it now, rather than find it unwritable after the training.
 
-    The reports replace ``out`` as a whole folder (see `reports.write_reports`), so
+    The reports replace ``out`` as a whole folder (see `report_files.write_reports`), so
     it may not be the working directory or a folder that holds it.
     """
     target = Path(out).resolve()
@@ -379,10 +379,10 @@ def _dataset_name(args):
 
 
 def _run_selected(args, selection, status, heatmap, progress):
-    from . import reports, tables
+    from . import report_files, tables
     from .experiment import run_methods
     from .protocol import stream_from_bunch
-    from .results import from_method_results
+    from .results_table import from_method_results
 
     started = time.perf_counter()
     try:
@@ -458,7 +458,7 @@ def _run_selected(args, selection, status, heatmap, progress):
         place_reports["written"] = place.write_place_reports(method_results, stream, folder, last, unavailable)
         return place_reports["written"]
 
-    written = reports.write_reports(results, stream_info, config, args.out, heatmap=heatmap, extra=write_place_reports)
+    written = report_files.write_reports(results, stream_info, config, args.out, heatmap=heatmap, extra=write_place_reports)
     extra = place_reports.get("written", ({}, {}, []))
     _print_tables(results, stream_info)
     if extra[1]:

@@ -4,7 +4,7 @@
 and seed, in this process or spread over several, progress bars over runs and
 tasks, a failure in one method logged and recorded without stopping the others.
 `MethodResult` holds one table row's runs (or why it has none); the reductions over
-sessions and seeds are made once, by `results.from_method_results`.
+sessions and seeds are made once, by `results_table.from_method_results`.
 """
 
 import functools

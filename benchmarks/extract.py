@@ -33,7 +33,7 @@ import logging
 import sys
 from pathlib import Path
 
-from ._extract import DINOV2_HUB, extract_features, load_backbone
+from .backbones import DINOV2_HUB, extract_features, load_backbone
 
 logger = logging.getLogger("benchmarks.extract")
 

@@ -1,9 +1,9 @@
 """Class-incremental metrics as pure functions of labels and accuracy matrices.
 
-Conventions (SPEC §4): tasks are numbered ``0 .. T-1`` here (the tables print
-``T01 .. T10``); ``a[t, j]`` is the accuracy, after learning task ``t``, on the test
-rows whose class belongs to task ``j``. Accuracies are fractions in ``[0, 1]``; the
-reports turn them into percentages.
+Conventions, shared with the protocol and the reports: tasks are numbered
+``0 .. T-1`` here (the tables print ``T01 .. T10``); ``a[t, j]`` is the accuracy,
+after learning task ``t``, on the test rows whose class belongs to task ``j``.
+Accuracies are fractions in ``[0, 1]``; the reports turn them into percentages.
 """
 
 import numpy as np

@@ -33,7 +33,8 @@ import time
 import numpy as np
 import pandas as pd
 
-from .registry import PLACE_TEST_TIME_MODES, PROPOSED_ROW, REFERENCE_ROW, VARIANT_ROWS, _session_aligned, _with_params
+from .predictions import session_aligned, with_params
+from .registry import PLACE_TEST_TIME_MODES, PROPOSED_ROW, REFERENCE_ROW, VARIANT_ROWS
 
 __all__ = [
     "RADIUS",
@@ -109,7 +110,7 @@ class StateTracker:
 
 def _query_view(estimator, method, row):
     """The fitted pipeline as ``row`` predicts with it (its head's parameters, if several)."""
-    return estimator if method.heads is None else _with_params(estimator, method.heads[row])
+    return estimator if method.heads is None else with_params(estimator, method.heads[row])
 
 
 def _lookup(final, stream):
@@ -180,7 +181,7 @@ def evaluate(estimator, method, row, mode, stream, n=max(RECALL_N)):
     for session in stream.sessions:
         X = stream.tests[session][0]
         started = time.perf_counter()
-        X_in = X if mode == "none" else _session_aligned(aligner, mode, X)
+        X_in = X if mode == "none" else session_aligned(aligner, mode, X)
         if retrieval:
             features = rest[:-1].transform(X_in) if len(rest) > 1 else X_in
             distance, index = final.kneighbors(features, n_neighbors=min(n, stream.y_train.size), return_distance=True)

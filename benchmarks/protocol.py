@@ -1,4 +1,4 @@
-"""The class-incremental protocol: what is trained and evaluated, and when (SPEC §4).
+"""The class-incremental protocol: what is trained and evaluated, and when.
 
 Classes are split into tasks in label order; a learner gets one ``partial_fit`` per
 task on the training session's rows of that task, with every class of the stream

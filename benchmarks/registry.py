@@ -17,7 +17,6 @@ end of the stream, and evaluating them after every task would double the
 prediction time of 20 runs, past the default run's 4-minute budget.
 """
 
-import copy
 import difflib
 import functools
 import importlib
@@ -25,6 +24,8 @@ import importlib.util
 import logging
 import re
 from dataclasses import dataclass, field
+
+from .predictions import predict, predict_head, under_test_time
 
 __all__ = [
     "DA_MODES",
@@ -37,8 +38,6 @@ __all__ = [
     "PROPOSED_ROW",
     "REFERENCE_ROW",
     "BuildContext",
-    "METRICS",
-    "Metric",
     "Method",
     "default_registry",
     "select_rows",
@@ -83,65 +82,6 @@ VARIANT_ROWS = {
 REFERENCE_ROW = "ACIL (original, one-hot)"
 #: The paper's proposed method: drawn boldest, and the default heatmap.
 PROPOSED_ROW = VARIANT_ROWS["slam"]
-
-
-@dataclass(frozen=True)
-class Metric:
-    """A run-level metric of the summary table and ``results.json``.
-
-    Adding a metric is a function in `benchmarks.metrics` and one entry of `METRICS`.
-
-    Attributes
-    ----------
-    name : str
-        Key under ``metrics`` in ``results.json``.
-    column : str
-        Column of ``summary.csv`` (in percent, or points, of the fraction).
-    of : {"seen", "matrix"}
-        What the function takes, per seed: the session-averaged Seen accuracy per
-        task, or the session-averaged accuracy matrix a[t, j].
-    function : str
-        Name of the function in `benchmarks.metrics` (looked up when used, so that
-        the registry imports nothing).
-    description : str
-        One clause for the report's note on the summary table.
-    """
-
-    name: str
-    column: str
-    of: str
-    function: str
-    description: str
-
-    def compute(self, values):
-        from . import metrics
-
-        return getattr(metrics, self.function)(values)
-
-
-METRICS = (
-    Metric(
-        "average_incremental_accuracy",
-        "avg_incremental_acc",
-        "seen",
-        "average_incremental_accuracy",
-        "avg_incremental_acc: mean Seen over tasks (step 1 included)",
-    ),
-    Metric(
-        "average_forgetting",
-        "avg_forgetting",
-        "matrix",
-        "average_forgetting",
-        "avg_forgetting: Chaudhry et al., on the session-averaged accuracy matrix, in points",
-    ),
-    Metric(
-        "backward_transfer",
-        "backward_transfer",
-        "matrix",
-        "backward_transfer",
-        "backward_transfer: mean of a[T, j] - a[j, j] on the same matrix, in points",
-    ),
-)
 
 
 @dataclass(frozen=True)
@@ -194,7 +134,7 @@ class Method:
     heads : dict of str -> dict, default=None
         ``{row: parameters}`` when one training run has several evaluable heads
         (CL-SLAM's expert and generalizer): each row predicts with a view of the
-        fitted final estimator that has these parameters (`predict_head`); the
+        fitted final estimator that has these parameters (`predictions.predict_head`); the
         fitted estimator itself is never changed. None: ``estimator.predict`` for
         the single row.
     aliases : dict of str -> tuple of str
@@ -251,7 +191,7 @@ class Method:
     def predictor(self, row):
         """``f(estimator, X) -> y_pred`` that evaluates ``row`` of a fitted run (its head, if it has several)."""
         if self.heads is None:
-            return _predict
+            return predict
         return functools.partial(predict_head, params=self.heads[row])
 
     def evaluations(self, rows):
@@ -262,9 +202,9 @@ class Method:
         """
         evaluations = {}
         for row in rows:
-            predict = self.predictor(row)
+            predictor = self.predictor(row)
             for mode in self.test_time_modes:
-                evaluations[row, mode] = predict if not self.test_time else _under_test_time(mode, predict)
+                evaluations[row, mode] = predictor if not self.test_time else under_test_time(mode, predictor)
         return evaluations
 
     def final_evaluations(self, rows):
@@ -282,69 +222,6 @@ class Method:
         """Whether the run gets the place-recognition table (Table IV): every method trained
         without training-time DA whose first step is a ``SessionAligner``."""
         return self.da_mode == "No DA" and all(mode in self.test_time_modes for mode in PLACE_TEST_TIME_MODES)
-
-
-def _predict(estimator, X):
-    return estimator.predict(X)
-
-
-def _session_aligned(aligner, mode, X):
-    """``X`` aligned by ``aligner`` in ``mode``, leaving the fitted aligner as it is.
-
-    A shallow copy shares the fitted reference moments; only the copy's ``mode``
-    changes, so the other evaluations of the same run see the aligner unchanged.
-    """
-    return copy.copy(aligner).set_params(mode=mode).transform(X)
-
-
-def _under_test_time(mode, predict):
-    """Evaluate a pipeline whose first step is a ``SessionAligner`` under one test-time mode.
-
-    ``"none"`` gives the session's rows to the rest of the pipeline unchanged, as
-    if the aligner were not there; the other modes align them first.
-    """
-
-    def evaluate(pipeline, X):
-        aligner, rest = pipeline[0], pipeline[1:]
-        return predict(rest, X if mode == "none" else _session_aligned(aligner, mode, X))
-
-    return evaluate
-def _with_params(estimator, params):
-    """A view of a fitted estimator with other parameters, sharing every fitted attribute.
-
-    The estimator is not changed: the view is a shallow copy (a pipeline's view has
-    its own ``steps`` list whose last step is the view of the final estimator). The
-    copy is made from ``__dict__`` rather than ``copy.copy``, which for a skorch net
-    goes through its pickling hooks and copies the torch modules.
-    """
-    if hasattr(estimator, "steps"):
-        view = copy.copy(estimator)
-        name, final = estimator.steps[-1]
-        view.steps = [*estimator.steps[:-1], (name, _with_params(final, params))]
-        return view
-    unknown = sorted(set(params) - set(estimator.get_params(deep=False)))
-    if unknown:
-        raise ValueError(f"{type(estimator).__name__} has no parameters {unknown}.")
-    view = object.__new__(type(estimator))
-    view.__dict__.update(estimator.__dict__)
-    for key, value in params.items():
-        setattr(view, key, value)
-    return view
-
-
-def predict_head(estimator, X, params):
-    """Predictions of one head of a fitted run: ``estimator`` seen with ``params`` (not changed).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from sklearn.linear_model import SGDClassifier
-    >>> X, y = np.arange(8.0).reshape(-1, 1), np.array([0, 0, 0, 0, 1, 1, 1, 1])
-    >>> clf = SGDClassifier(random_state=0).fit(X, y)
-    >>> predict_head(clf, X, {"verbose": 1}).shape, clf.verbose
-    ((8,), 0)
-    """
-    return _with_params(estimator, params).predict(X)
 
 
 def normalize_name(name):

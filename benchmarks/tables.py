@@ -16,7 +16,7 @@ from importlib import resources
 import numpy as np
 import pandas as pd
 
-from . import registry
+from . import metric_columns
 from .registry import DA_MODES, DDA_MODE, VARIANT_ROWS
 
 __all__ = [
@@ -215,7 +215,7 @@ def _summary_columns():
         "test_time",
         "final_seen",
         "final_all",
-        *(metric.column for metric in registry.METRICS),
+        *(metric.column for metric in metric_columns.METRICS),
         "wall_time_s",
         "fit_time_s",
         "peak_memory_mb",
@@ -225,7 +225,7 @@ def _summary_columns():
 
 
 def summary_table(results):
-    """One line per row: final accuracies, the `registry.METRICS`, time, memory, status.
+    """One line per row: final accuracies, the `metric_columns.METRICS`, time, memory, status.
 
     Accuracies and forgetting are percentages (points for forgetting and transfer).
     """
@@ -239,7 +239,7 @@ def summary_table(results):
                 {
                     "final_seen": 100 * seen.loc[row.row_id].iloc[-1],
                     "final_all": 100 * every.loc[row.row_id].iloc[-1],
-                    **{metric.column: 100 * scalars[metric.name][0] for metric in registry.METRICS},
+                    **{metric.column: 100 * scalars[metric.name][0] for metric in metric_columns.METRICS},
                     "wall_time_s": scalars["wall_time_s"][0],
                     "fit_time_s": scalars["fit_time_s"][0],
                     "peak_memory_mb": scalars["peak_memory_mb"][0],
@@ -460,7 +460,7 @@ def _markdown(shown, n_keys):
 def _summary_note():
     return (
         "final_*: after the last task; "
-        + "; ".join(metric.description for metric in registry.METRICS)
+        + "; ".join(metric.description for metric in metric_columns.METRICS)
         + ". wall_time_s: training plus evaluation after every task. "
         "peak_memory_mb: tracemalloc peak during the run (Python and numpy allocations; torch tensor storage "
         "is not traced, so neural rows are lower bounds). Timings come from a shared machine and are noisy."

@@ -14,7 +14,7 @@ torch = pytest.importorskip("torch")
 Image = pytest.importorskip("PIL.Image")
 
 from benchmarks import extract as extract_cli  # noqa: E402
-from benchmarks._extract import IMAGENET_MEAN, IMAGENET_STD, load_backbone, preprocess, read_image  # noqa: E402
+from benchmarks.backbones import IMAGENET_MEAN, IMAGENET_STD, load_backbone, preprocess, read_image  # noqa: E402
 from sklearn_acil.datasets import load_feature_table  # noqa: E402
 
 BACKBONES = textwrap.dedent(

@@ -18,10 +18,10 @@ from sklearn.utils._param_validation import (
     make_constraint,
 )
 
-from benchmarks import reports
+from benchmarks import report_files
 from benchmarks.experiment import MethodResult
 from benchmarks.protocol import RunRecord
-from benchmarks.results import from_method_results
+from benchmarks.results_table import from_method_results
 from sklearn_acil import (
     ACILClassifier,
     AnalyticClassifier,
@@ -296,9 +296,9 @@ def _quick_plot(*args):
 
 def test_interrupted_report_write_leaves_the_previous_run(tmp_path, monkeypatch):
     for name in ("plot_all_accuracy", "plot_da_modes", "plot_test_time", "plot_accuracy_matrix"):
-        monkeypatch.setattr(reports.plots, name, _quick_plot)
+        monkeypatch.setattr(report_files.plots, name, _quick_plot)
     out = tmp_path / "results"
-    reports.write_reports(_results(0.8, 2), {**INFO, "seeds": [0, 1]}, {"run": 1}, out)
+    report_files.write_reports(_results(0.8, 2), {**INFO, "seeds": [0, 1]}, {"run": 1}, out)
     (out / "speed.md").write_text("another command's report")
     previous = _folder(out)
     assert "table1_spread.csv" in previous
@@ -307,20 +307,20 @@ def test_interrupted_report_write_leaves_the_previous_run(tmp_path, monkeypatch)
         raise KeyboardInterrupt  # a Ctrl-C after the tables, before results.json
 
     with monkeypatch.context() as patch:
-        patch.setattr(reports.record, "results_payload", interrupted)
+        patch.setattr(report_files.results_json, "results_payload", interrupted)
         with pytest.raises(KeyboardInterrupt):
-            reports.write_reports(_results(0.3, 1), {**INFO, "seeds": [0]}, {"run": 2}, out)
+            report_files.write_reports(_results(0.3, 1), {**INFO, "seeds": [0]}, {"run": 2}, out)
     assert _folder(out) == previous
     assert sorted(p.name for p in tmp_path.iterdir()) == ["results"]
 
-    written = reports.write_reports(_results(0.3, 1), {**INFO, "seeds": [0]}, {"run": 2}, out)
+    written = report_files.write_reports(_results(0.3, 1), {**INFO, "seeds": [0]}, {"run": 2}, out)
     now = _folder(out)
     assert json.loads(now["results.json"])["config"] == {"run": 2}
     assert now["table1.csv"] != previous["table1.csv"]
     # one seed: no spread table, and the previous run's does not stay behind
     assert "table1_spread.csv" not in now
     assert now["speed.md"] == b"another command's report"
-    assert set(now) - {"speed.md"} == {path.name for path in written.values()} <= reports.REPORT_FILES
+    assert set(now) - {"speed.md"} == {path.name for path in written.values()} <= report_files.REPORT_FILES
     assert sorted(p.name for p in tmp_path.iterdir()) == ["results"]
 
 

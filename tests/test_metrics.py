@@ -114,7 +114,7 @@ def test_task_accuracies_with_string_labels_and_empty_task():
 
 
 @pytest.mark.parametrize(
-    "module_name", ["benchmarks.metrics", "benchmarks.protocol", "benchmarks.registry", "benchmarks.speed"]
+    "module_name", ["benchmarks.metrics", "benchmarks.predictions", "benchmarks.protocol", "benchmarks.registry", "benchmarks.speed"]
 )
 def test_benchmark_docstring_examples_run(module_name):
     import doctest

@@ -7,7 +7,7 @@ import joblib
 import numpy as np
 import pytest
 
-from benchmarks import registry
+from benchmarks import predictions, registry
 from benchmarks.protocol import run_protocol, stream_from_bunch
 from sklearn_acil import SessionAligner, make_incremental_pipeline
 from sklearn_acil.datasets import make_lifelong_vpr
@@ -141,7 +141,7 @@ def _dumped(estimator):
 def test_a_head_with_an_unknown_parameter_is_refused(clslam_run):
     _, estimator, X = clslam_run
     with pytest.raises(ValueError, match=r"CLSLAMClassifier has no parameters \['predict_by'\]"):
-        registry.predict_head(estimator, X, {"predict_by": "expert"})
+        predictions.predict_head(estimator, X, {"predict_by": "expert"})
 
 
 def test_row_ranks_follow_the_registry():

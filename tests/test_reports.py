@@ -9,8 +9,8 @@ import pytest
 from benchmarks import tables
 from benchmarks.experiment import MethodResult
 from benchmarks.protocol import RunRecord
-from benchmarks.reports import write_reports
-from benchmarks.results import from_method_results
+from benchmarks.report_files import write_reports
+from benchmarks.results_table import from_method_results
 from benchmarks.tables import (
     PAPER_LABEL,
     comparison_table,

@@ -5,12 +5,12 @@ import json
 import numpy as np
 import pytest
 
-from benchmarks import plots, record, tables
+from benchmarks import plots, results_json, tables
 from benchmarks.experiment import MethodResult
 from benchmarks.metrics import average_forgetting, average_incremental_accuracy, backward_transfer
 from benchmarks.protocol import RunRecord
 from benchmarks.registry import PROPOSED_ROW
-from benchmarks.results import VALUE_COLUMNS, from_method_results
+from benchmarks.results_table import VALUE_COLUMNS, from_method_results
 
 SESSIONS = ["a", "b"]
 
@@ -135,7 +135,7 @@ def test_paper_columns_absent_on_any_other_data(dataset, n_tasks):
 def test_payload_is_strict_json_of_the_frame():
     method_results = _results()
     results = from_method_results(method_results, 3, SESSIONS, (0, 1))
-    payload = json.loads(record.to_json(record.results_payload(results, {"n_tasks": 3}, {"seeds": [0, 1]})))
+    payload = json.loads(results_json.to_json(results_json.results_payload(results, {"n_tasks": 3}, {"seeds": [0, 1]})))
     ids = [m["id"] for m in payload["methods"]]
     assert ids == results.rows.row_id.tolist()
     slam = payload["methods"][4]
@@ -195,12 +195,12 @@ def test_accuracy_matrix_title_clears_the_colour_bar():
     fig.clf()
 
 
-def test_a_new_metric_is_one_function_and_one_registry_entry(monkeypatch, tmp_path):
-    from benchmarks import metrics, registry
+def test_a_new_metric_is_one_function_and_one_metric_columns_entry(monkeypatch, tmp_path):
+    from benchmarks import metric_columns, metrics
 
     monkeypatch.setattr(metrics, "final_seen_drop", lambda seen: float(seen[0] - seen[-1]), raising=False)
-    entry = registry.Metric("final_seen_drop", "seen_drop", "seen", "final_seen_drop", "seen_drop: first minus last Seen")
-    monkeypatch.setattr(registry, "METRICS", (*registry.METRICS, entry))
+    entry = metric_columns.Metric("final_seen_drop", "seen_drop", "seen", "final_seen_drop", "seen_drop: first minus last Seen")
+    monkeypatch.setattr(metric_columns, "METRICS", (*metric_columns.METRICS, entry))
     method_results = _results()
     results = from_method_results(method_results, 3, SESSIONS, (0, 1))
     per_seed = np.array([r.seen.mean(axis=1) for r in method_results[3].records])
@@ -210,6 +210,6 @@ def test_a_new_metric_is_one_function_and_one_registry_entry(monkeypatch, tmp_pa
     assert columns.index("seen_drop") == columns.index("backward_transfer") + 1
     slam = summary[(summary.method == PROPOSED_ROW) & (summary.da_mode == "No DA")]
     assert slam.seen_drop.item() == pytest.approx(100 * drops.mean())
-    payload = record.results_payload(results, {}, {})
+    payload = results_json.results_payload(results, {}, {})
     assert payload["methods"][4]["metrics"]["final_seen_drop"]["mean"] == pytest.approx(drops.mean())
     assert "seen_drop: first minus last Seen" in tables.markdown_report(results, _info("digits", 3))

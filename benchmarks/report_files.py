@@ -1,8 +1,8 @@
 """Write a run's reports: CSV tables, ``report.md``, PNG plots and ``results.json``.
 
 What they say lives in three modules, each a function of the one results object
-(`results.BenchmarkResults`, built once after the runs): `tables` (the paper's
-layouts and the Markdown report), `plots` (the figures) and `record` (the JSON
+(`results_table.BenchmarkResults`, built once after the runs): `tables` (the paper's
+layouts and the Markdown report), `plots` (the figures) and `results_json` (the JSON
 record and the environment). This module only decides which files a run gets and
 writes them, all at once: into a new folder beside the output folder, swapped in
 when complete, so that the output folder holds one whole run (or the previous one).
@@ -15,7 +15,7 @@ import secrets
 import shutil
 from pathlib import Path
 
-from . import plots, record, tables
+from . import plots, results_json, tables
 from .registry import PROPOSED_ROW
 
 __all__ = ["REPORT_FILES", "heatmap_row", "write_reports"]
@@ -124,9 +124,9 @@ def _write_files(out, results, stream_info, config, heatmap, extra=None):
     if chosen is not None:
         written["accuracy_matrix_png"] = plots.plot_accuracy_matrix(results, chosen, out / "accuracy_matrix.png")
     written.update(extra_files)
-    payload = record.results_payload(results, stream_info, config) | extra_payload
+    payload = results_json.results_payload(results, stream_info, config) | extra_payload
     payload["files"] = {k: v.name for k, v in written.items()}
-    (out / "results.json").write_text(record.to_json(payload), encoding="utf-8")
+    (out / "results.json").write_text(results_json.to_json(payload), encoding="utf-8")
     written["results"] = out / "results.json"
     return written
 

@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from .metrics import mean_and_spread
-from . import registry
+from . import metric_columns
 
 __all__ = ["BenchmarkResults", "ROW_COLUMNS", "VALUE_COLUMNS", "from_method_results"]
 
@@ -136,14 +136,14 @@ class BenchmarkResults:
     def scalar_metrics(self, row_id):
         """``{name: (mean, spread)}`` over seeds of the run-level metrics of one row.
 
-        The `registry.METRICS` (average incremental accuracy, forgetting, backward
+        The `metric_columns.METRICS` (average incremental accuracy, forgetting, backward
         transfer), each computed per seed on the session-averaged Seen curve or
         accuracy matrix, then the times and peak memory.
         """
         seen = self._per_seed("seen", [row_id]).unstack("task").to_numpy()
         matrices = [self.matrix(row_id, seed) for seed in self.row_seeds(row_id)]
         inputs = {"seen": seen, "matrix": matrices}
-        values = {metric.name: [metric.compute(v) for v in inputs[metric.of]] for metric in registry.METRICS}
+        values = {metric.name: [metric.compute(v) for v in inputs[metric.of]] for metric in metric_columns.METRICS}
         runs = self.frame[(self.frame.row_id == row_id) & self.frame.metric.isin(RUN_METRICS)]
         for name in RUN_METRICS:
             values[name] = runs[runs.metric == name].sort_values("seed").value.to_numpy()

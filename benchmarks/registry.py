@@ -14,7 +14,12 @@ II evaluation, unchanged, after every task), ``"session"`` and ``"causal"`` alig
 each test session onto the moments of every training row before the rest of the
 pipeline. Those two are evaluated after the last task only: Table III reports the
 end of the stream, and evaluating them after every task would double the
-prediction time of 20 runs, past the default run's 4-minute budget.
+prediction time of 20 runs, past the default run's 4-minute budget. How each
+evaluation queries the fitted learner is `benchmarks.predictions`.
+
+The module also holds the names the command line takes: row ids, aliases and groups
+(`select_rows`, `resolve_row`), and the order of every table, plot and listing
+(`row_ranks`).
 """
 
 import difflib

@@ -4,21 +4,21 @@ Public names are re-exported here; the implementation lives in private modules.
 """
 
 from ._alignment import AnalyticDomainAdapter, MomentAligner
-from ._analytic import (
+from ._analytic import AnalyticClassifier
+from ._doc_link import link_to_api_pages
+from ._neural_adapter import DisentangledDomainAdapter
+from ._open_set import OpenSetClassifier
+from ._pipeline import IncrementalPipeline, make_incremental_pipeline
+from ._place_recognizer import make_place_recognizer
+from ._presets import (
     VARIANT_NAMES,
     ACILClassifier,
-    AnalyticClassifier,
     GMMACILClassifier,
     HACILClassifier,
     SLAMClassifier,
     UACILClassifier,
     make_variant,
 )
-from ._doc_link import link_to_api_pages
-from ._neural_adapter import DisentangledDomainAdapter
-from ._open_set import OpenSetClassifier
-from ._pipeline import IncrementalPipeline, make_incremental_pipeline
-from ._place_recognizer import make_place_recognizer
 from ._session import SessionAligner
 from ._spatial import SpatialQuantizer
 from ._subclass import HashedSubclassClassifier, center_rows

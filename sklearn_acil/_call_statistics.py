@@ -40,7 +40,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import _posterior, _rls
+from . import _rls, _unlearning
 from ._array_api import namespace, to_namespace, to_numpy
 from ._array_api import device as _device
 from ._mixture import partition_temperature, responsibilities
@@ -356,7 +356,7 @@ class ComponentSums:
     def downdate(self, k, state, eta, reg, solver):
         """Component ``k``'s state minus these sums, in the form ``solver`` picks."""
         form = _rls.choose_form(state, self.n_rows, solver)
-        precision = _posterior.downdate_precision(_rls.precision_of(state), self.grams[k], eta, reg)
+        precision = _unlearning.downdate_precision(_rls.precision_of(state), self.grams[k], eta, reg)
         removed = _rls.RLSState(precision=precision, inverse=None, cross=state.cross - self.crosses[k])
         if form == "woodbury":
             return _rls.RLSState(precision=None, inverse=_rls.inverse_of(removed), cross=removed.cross)
@@ -408,9 +408,9 @@ class ComponentRows:
         rows = self.rows[k]
         cross = state.cross - rows.T @ self.targets[k]
         if _rls.choose_form(state, rows.shape[0], solver) == "woodbury":
-            inverse = _posterior.downdate_inverse(_rls.inverse_of(state), rows, eta, reg)
+            inverse = _unlearning.downdate_inverse(_rls.inverse_of(state), rows, eta, reg)
             return _rls.RLSState(precision=None, inverse=inverse, cross=cross)
-        precision = _posterior.downdate_precision(_rls.precision_of(state), rows.T @ rows, eta, reg)
+        precision = _unlearning.downdate_precision(_rls.precision_of(state), rows.T @ rows, eta, reg)
         return _rls.RLSState(precision=precision, inverse=None, cross=cross)
 
 
@@ -541,8 +541,8 @@ def _fingerprint(model, call):
     # are host bookkeeping (a few floats a call), whatever the state's device.
     class_weights = to_numpy(namespace(call.class_mass).sum(call.class_mass, axis=0))
     present = np.flatnonzero(class_weights)
-    return _posterior.call_fingerprint(
-        to_numpy(call.row_sum), class_weights[present], _posterior.label_codes(model.classes[present])
+    return _unlearning.call_fingerprint(
+        to_numpy(call.row_sum), class_weights[present], _unlearning.label_codes(model.classes[present])
     )
 
 
@@ -557,12 +557,12 @@ def must_unlearn_whole_calls(model):
 
 
 def check_labels_learned(previous, labels):
-    """Raise :class:`~._posterior.DowndateError` for labels the state never learned."""
+    """Raise :class:`~._unlearning.DowndateError` for labels the state never learned."""
     known = np.isin(labels, previous.classes)
     if known.all():
         known[known] = previous.learned_mask[np.searchsorted(previous.classes, labels[known])]
     if not known.all():
-        raise _posterior.DowndateError(
+        raise _unlearning.DowndateError(
             f"Cannot unlearn labels {np.asarray(labels)[~known].tolist()}: they were never "
             "learned (or are already unlearned). The state is unchanged."
         )
@@ -579,10 +579,10 @@ def remove(previous, model, call, solver):
     ``eta``. Classes left with no learned weight are no longer learned and their Q
     columns and class mass are set to exactly zero. Raises ValueError if the rows match no
     recorded call when they must, or if nothing would be left learned, and
-    :class:`~._posterior.DowndateError` if a class or a component's Gram part
+    :class:`~._unlearning.DowndateError` if a class or a component's Gram part
     would go negative; the caller's state is then unchanged.
     """
-    match = _posterior.matching_call(previous.call_fingerprints, _fingerprint(model, call))
+    match = _unlearning.matching_call(previous.call_fingerprints, _fingerprint(model, call))
     if must_unlearn_whole_calls(model):
         if match is None:
             raise ValueError(
@@ -594,7 +594,7 @@ def remove(previous, model, call, solver):
         eta = previous.call_etas[match]
     else:
         eta = model.eta(0)  # the same for every call without eta_gmm
-    counts = _posterior.downdate_class_counts(previous.class_counts, call.class_mass.sum(axis=0))
+    counts = _unlearning.downdate_class_counts(previous.class_counts, call.class_mass.sum(axis=0))
     learned = counts > 0
     if not learned.any():
         raise ValueError(

@@ -28,16 +28,12 @@ state as it does in a float32 recursion. The default, ``"float64"``, runs every
 product in float64.
 """
 
-import contextlib
 import functools
 import math
-import os
-import time
 
 import numpy as np
 from scipy import linalg, sparse
 from scipy.linalg import blas, lapack
-from threadpoolctl import ThreadpoolController
 
 from ._array_api import (
     add_to_diagonal,
@@ -50,99 +46,9 @@ from ._array_api import (
 )
 from ._array_api import device as _device
 
-# Below these sizes (flops) dense work runs on one BLAS thread. Measured with
-# `python -m benchmarks speed --thread-sweep` (1 against 2 OpenBLAS threads, alternating,
-# fastest of 5) on the project's 2-core machine, shared (load average 12 to 20):
-# general products (K X^T) gained from 2 threads only from about 3e8 flops (d >= 768,
-# B = 256: 0.57-0.91 of the 1-thread time) and lost up to 160x below; the symmetric
-# Gram product X^T X (SYRK), Cholesky factorizations and triangular solves lost on 2
-# threads at almost every size measured, up to d = 1536 (Cholesky solve 1.7e9 flops:
-# 1.56x slower; Gram 4.8e9 flops: 1.22x), and the streaming benchmark's Gram update at
-# d = 384, B = 2048 ran 4x slower on 2 threads than on one.
-SMALL_PRODUCT_FLOPS = 3e8
-SMALL_SYMMETRIC_FLOPS = 2e9
-# On an idle machine (load average 0.3) the sweep's symmetric work gained from 2
-# threads too: the Gram product of 2048 rows from d = 384 (3e8 flops: 0.66 of the
-# 1-thread time; d = 256, 1.3e8: 1.31, a loss), and the streaming benchmark's Gram
-# update at d = 384, B = 2048 went from 0.63 to 0.85 of the 2-thread GEMM bound.
-# Everything smaller stays on one thread even then: a call's small operations
-# alternate between numpy's and scipy's OpenBLAS (each wheel ships its own), and with
-# both on 2 threads their idle workers spin on the cores the other needs (a 32-row
-# call at d = 384 took 15.4 ms instead of 1.37 ms with these limits, alone on the
-# machine: `python tools/blas_threads_speed.py`).
-IDLE_SMALL_SYMMETRIC_FLOPS = 3e8
-
-_blas_libraries = None
-# (time of the reading, whether a core was idle): the load average is read at most once a second.
-_idle_reading = (-math.inf, False)
-
-
-def machine_has_idle_core():
-    """Whether the last minute's load average leaves a core idle (``os.getloadavg``).
-
-    Read at most once a second (a ``/proc`` read costs microseconds a call); where
-    the load average is unavailable the machine is taken as busy.
-    """
-    global _idle_reading
-    now = time.monotonic()
-    if now - _idle_reading[0] >= 1.0:
-        try:
-            idle = os.getloadavg()[0] < (os.cpu_count() or 1)
-        except OSError:
-            idle = False
-        _idle_reading = (now, idle)
-    return _idle_reading[1]
-
-
-def is_small_work(flops, symmetric=False):
-    """Whether work of ``flops`` runs on one BLAS thread (see :func:`blas_threads`)."""
-    if symmetric:
-        return flops < (IDLE_SMALL_SYMMETRIC_FLOPS if machine_has_idle_core() else SMALL_SYMMETRIC_FLOPS)
-    return flops < SMALL_PRODUCT_FLOPS
-
-
-def blas_threads(flops, symmetric=False, xp=np):
-    """A context running numpy's BLAS on one thread when the work is small, else a no-op.
-
-    ``flops`` is the work's size; it is small below ``SMALL_PRODUCT_FLOPS`` for a
-    general product, below ``SMALL_SYMMETRIC_FLOPS`` for ``symmetric`` work (a Gram
-    product, a Cholesky factor, triangular solves), which OpenBLAS parallelizes
-    worse, or below ``IDLE_SMALL_SYMMETRIC_FLOPS`` for those when the machine has
-    an idle core (:func:`machine_has_idle_core`). Multi-threaded OpenBLAS on small
-    matrices spends its time synchronizing its threads, and on a busy machine
-    waiting for a core (a 384 x 384 Cholesky
-    solve has been seen to take 1.4 s on 2 threads against 11 ms on one). Larger
-    work keeps the libraries' own thread count. The BLAS libraries are found once
-    with ``threadpoolctl`` (a scan of the loaded libraries, about 1 ms); the
-    context then only sets those that run more than one thread and restores them
-    (about 2 us when all run one already, against 17 us for a ``threadpoolctl``
-    limit). Arrays of another namespace (``xp``: torch...) keep their library's
-    own threads.
-    """
-    global _blas_libraries
-    if xp is not np or not is_small_work(flops, symmetric):
-        return contextlib.nullcontext()
-    if _blas_libraries is None:
-        _blas_libraries = ThreadpoolController().select(user_api="blas").lib_controllers
-    return _OneBlasThread(_blas_libraries)
-
-
-class _OneBlasThread:
-    """Runs its block with every library of ``libraries`` on one thread (a context made per use)."""
-
-    def __init__(self, libraries):
-        self._libraries = libraries
-        self._restore = ()
-
-    def __enter__(self):
-        self._restore = [(library, n) for library in self._libraries if (n := library.num_threads) != 1]
-        for library, _ in self._restore:
-            library.set_num_threads(1)
-        return self
-
-    def __exit__(self, *exc_info):
-        for library, n_threads in self._restore:
-            library.set_num_threads(n_threads)
+# Small work runs on one BLAS thread (_blas_threads: the policy, its thresholds, and
+# `python -m tools.blas_threads_speed`, the measurement behind them).
+from ._blas_threads import blas_threads, is_small_work
 
 
 class RLSState:
@@ -625,35 +531,156 @@ def update_state(state, X, Y, eta, solver, horizon=1, compute_dtype="float64", c
     return updated
 
 
-def solve_weights(state):
-    """``W = R^{-1} Q`` (d x C): the stored W, ``K Q`` in the Woodbury form, a Cholesky solve otherwise."""
-    if state.weights is not None:
+# --- W and the predictive variance, at the state's reg or another -------------------
+
+
+def solve_weights(state, reg_from=0.0, reg_to=0.0, solver=None):
+    """``W = (R + (reg_to - reg_from) I)^{-1} Q`` (d x C): the one solve of W.
+
+    With no shift (the default) that is ``R^{-1} Q`` at the state's own prior, and
+    a W the state carries is returned as it is. For an R that contains
+    ``reg_from * I``, the shift gives the W of the same rows under the prior
+    ``reg_to * I``. ``solver`` is :func:`weights_solver`'s ``(factor, inverse)``
+    for these regs, when the caller keeps it for the predictive variance too;
+    otherwise it is made here. ``K Q`` is a d x d by d x C product, the Cholesky
+    solve two triangular solves.
+    """
+    if reg_from == reg_to and state.weights is not None:
         return state.weights
+    factor, inverse = weights_solver(state, reg_from, reg_to) if solver is None else solver
+    with _solve_threads(state, cholesky=inverse is None):
+        if inverse is not None:
+            return inverse @ state.cross
+        return cho_solve(factor, state.cross, namespace(state.cross))
+
+
+def weights_solver(state, reg_from=0.0, reg_to=0.0):
+    """What solving with ``R + (reg_to - reg_from) I`` needs: ``(factor, inverse)``, one of them set.
+
+    K when the state stores it and there is no shift or no stored R (shifted by
+    one d x d solve, :func:`shift_inverse`); otherwise the upper Cholesky factor
+    ``U`` of the shifted R (``R = U^T U``, as :func:`~._array_api.cho_factor`
+    gives it; shifting R costs d additions, :func:`shift_precision`). On numpy
+    the factor is made from R's lower triangle, all that the updates keep up to
+    date. :func:`solve_weights` and :func:`predictive_variance` take it.
+    """
+    xp = namespace(state.cross)
+    if state.has_inverse and (reg_from == reg_to or not state.has_precision):
+        inverse = state.inverse
+        if reg_from != reg_to:
+            inverse = shift_inverse(inverse, reg_from, reg_to)
+        return None, inverse
+    precision = state.precision_lower if xp is np else state.precision
+    if reg_from != reg_to:
+        precision = shift_precision(precision, reg_from, reg_to)
+    with _solve_threads(state, cholesky=True):
+        if xp is np:
+            return _upper_factor_of_lower(precision), None
+        return cho_factor(precision, xp), None
+
+
+def _solve_threads(state, cholesky):
+    """The BLAS thread context of solving W: a Cholesky solve's symmetric work, or the product ``K Q``."""
     d, c = state.cross.shape
     xp = namespace(state.cross)
-    if state.has_inverse:
-        with blas_threads(2.0 * d * d * c, xp=xp):
-            if xp is np:
-                return _rows_times_symmetric(state.cross.T, state.inverse_lower).T
-            return state.inverse @ state.cross
-    with blas_threads(d**3 / 3.0 + 2.0 * d * d * c, symmetric=True, xp=xp):
-        if xp is np:
-            return _cho_solve_lower(state.precision_lower, state.cross)
-        return cho_solve(cho_factor(state.precision, xp), state.cross, xp)
+    if cholesky:
+        return blas_threads(d**3 / 3.0 + 2.0 * d * d * c, symmetric=True, xp=xp)
+    return blas_threads(2.0 * d * d * c, xp=xp)
 
 
-def _cho_solve_lower(matrix, rhs):
-    """``matrix^{-1} rhs`` for a symmetric positive definite numpy ``matrix``, reading its lower triangle.
+def _upper_factor_of_lower(matrix):
+    """The upper Cholesky factor of a symmetric positive definite numpy ``matrix``, read from its lower triangle.
 
-    LAPACK's Cholesky factor and solve (``dpotrf``, ``dpotrs``) on the
-    Fortran-ordered ``matrix.T``, whose "upper" triangle is the row-major lower
-    one: one copy of the matrix for the factor, none for its transpose.
+    LAPACK's ``dpotrf`` on the Fortran-ordered ``matrix.T``, whose "upper"
+    triangle is the row-major lower one: one copy of the matrix, none for its
+    transpose. The result is what scipy's ``cho_factor`` keeps: ``U`` in the
+    upper triangle of a Fortran-ordered array, whose other triangle the solves
+    (``dpotrs``, a triangular solve of the upper factor) do not read.
     """
     factor, info = lapack.dpotrf(matrix.T, lower=0, clean=0)
     if info > 0:
         raise np.linalg.LinAlgError(f"The {info}-th leading minor of the matrix is not positive definite.")
-    solution, info = lapack.dpotrs(factor, rhs, lower=0)
-    return solution
+    return factor
+
+
+def predictive_variance(rows, factor=None, inverse=None):
+    """``z^T R^{-1} z`` for every row ``z`` (n_samples,): the weights' posterior variance along ``z``.
+
+    From :func:`weights_solver`'s ``factor``, the upper Cholesky factor ``U`` of
+    ``R = U^T U`` (n d^2 / 2 flops by a triangular solve), or its ``inverse`` = K
+    (n d^2 flops). No d x d factorization or inversion is made here.
+    """
+    xp = namespace(rows)
+    if xp is not np:
+        if inverse is not None:
+            return xp.sum((rows @ inverse) * rows, axis=1)
+        whitened = solve_triangular(factor, rows.T, xp, lower=False, transposed=True)
+        return xp.sum(whitened * whitened, axis=0)
+    if inverse is not None:
+        return np.einsum("ij,ij->i", rows @ inverse, rows)
+    whitened = linalg.solve_triangular(factor, rows.T, trans="T", check_finite=False)
+    return np.einsum("ij,ij->j", whitened, whitened)
+
+
+def shift_precision(precision, reg_from, reg_to):
+    """``R + (reg_to - reg_from) I``: the precision of the same rows under another prior."""
+    return add_to_diagonal(precision + 0.0, reg_to - reg_from, namespace(precision))
+
+
+def shift_inverse(inverse, reg_from, reg_to):
+    """``(K^{-1} + delta I)^{-1} = (I + delta K)^{-1} K`` with ``delta = reg_to - reg_from``.
+
+    ``I + delta K`` has eigenvalues ``(lambda + reg_to) / (lambda + reg_from)``, so
+    its condition number is at most ``max(reg_to / reg_from, reg_from / reg_to)``.
+    """
+    xp = namespace(inverse)
+    system = add_to_diagonal((reg_to - reg_from) * inverse, 1.0, xp)
+    if xp is np:
+        shifted = linalg.solve(system, inverse, assume_a="sym", check_finite=False)
+    else:
+        shifted = xp.linalg.solve(system, inverse)
+    return (shifted + shifted.T) / 2
+
+
+def gram_spectrum(reg, precision=None, inverse=None):
+    """Eigenvalues and eigenvectors of the Gram part ``G = R - reg I``: W at every reg from one decomposition.
+
+    From ``precision`` (R) or ``inverse`` (K, whose eigenvalues are ``1 / (lambda +
+    reg)``). Eigenvalues are clipped at 0: G is positive semi-definite and rounding
+    must not give a candidate ``r`` a pole. With ``G = V diag(lambda) V^T``,
+    ``W(r) = V diag(1 / (lambda + r)) V^T Q`` for every candidate ``r`` at once
+    (:func:`weights_at_reg`: a matrix product each, no solve).
+
+    Returns
+    -------
+    eigenvalues : ndarray of shape (d,)
+    eigenvectors : ndarray of shape (d, d)
+        Orthonormal columns.
+    """
+    xp = namespace(precision, inverse)
+    if xp is not np:
+        if precision is not None:
+            values, vectors = xp.linalg.eigh(precision)
+            values = values - reg
+        else:
+            values, vectors = xp.linalg.eigh(inverse)
+            values = 1.0 / values - reg
+        return xp.clip(values, min=0.0), vectors
+    if precision is not None:
+        values, vectors = linalg.eigh(precision, check_finite=False)
+        values = values - reg
+    else:
+        values, vectors = linalg.eigh(inverse, check_finite=False)
+        values = 1.0 / values - reg
+    return np.maximum(values, 0.0), vectors
+
+
+def weights_at_reg(eigenvalues, rotated_cross, reg):
+    """``W(reg)`` in the eigenbasis: ``diag(1 / (lambda + reg)) V^T Q`` (d x C).
+
+    ``V @ weights_at_reg(...)`` is ``(G + reg I)^{-1} Q``.
+    """
+    return rotated_cross / (eigenvalues + reg)[:, np.newaxis]
 
 
 def reindex_classes(state, positions, n_classes):

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from . import _posterior, _rls, _scores
+from . import _rls, _scores, _unlearning
 from ._array_api import add_to_diagonal, device, mask_like, namespace, place_columns
 
 
@@ -70,7 +70,7 @@ def call_records(etas, fingerprints):
     ``etas`` (n,) and ``fingerprints`` (n, FINGERPRINT_SIZE) in call order.
     """
     table = np.column_stack([np.asarray(etas, dtype=np.float64), np.asarray(fingerprints, dtype=np.float64)])
-    table = table.reshape(-1, 1 + _posterior.FINGERPRINT_SIZE)
+    table = table.reshape(-1, 1 + _unlearning.FINGERPRINT_SIZE)
     return tuple(
         _read_only(table[start : start + CALL_RECORD_BLOCK])
         for start in range(0, len(table), CALL_RECORD_BLOCK)
@@ -127,7 +127,7 @@ class AnalyticState:
     call_records : tuple of ndarray
         Per call still in the state, in blocks (:func:`call_records`): the Gram
         factor ``eta`` it was learned with and its
-        :func:`~._posterior.call_fingerprint` (read them as :attr:`call_etas` and
+        :func:`~._unlearning.call_fingerprint` (read them as :attr:`call_etas` and
         :attr:`call_fingerprints`).
     solved : dict
         Cache of quantities derived from this state alone (filled on first use).
@@ -197,12 +197,12 @@ class AnalyticState:
 
     @property
     def call_fingerprints(self):
-        """Each such call's :func:`~._posterior.call_fingerprint`, in call order."""
+        """Each such call's :func:`~._unlearning.call_fingerprint`, in call order."""
         return self._record_table()[:, 1:]
 
     def _record_table(self):
         if not self.call_records:
-            return np.zeros((0, 1 + _posterior.FINGERPRINT_SIZE))
+            return np.zeros((0, 1 + _unlearning.FINGERPRINT_SIZE))
         return np.vstack(self.call_records)
 
     @property
@@ -290,8 +290,8 @@ class AnalyticState:
             return self
         components = tuple(
             _rls.RLSState(
-                precision=_posterior.shift_precision(s.precision, self.reg, reg) if s.has_precision else None,
-                inverse=_posterior.shift_inverse(s.inverse, self.reg, reg) if s.has_inverse else None,
+                precision=_rls.shift_precision(s.precision, self.reg, reg) if s.has_precision else None,
+                inverse=_rls.shift_inverse(s.inverse, self.reg, reg) if s.has_inverse else None,
                 cross=s.cross,
             )
             for s in self.components
@@ -299,12 +299,10 @@ class AnalyticState:
         return replace(self, components=components, reg=float(reg), solved={})
 
     def _solvers(self, reg):
-        """Per component a Cholesky factor or K of ``R`` at ``reg`` (cached)."""
+        """Per component a Cholesky factor or K of ``R`` at ``reg`` (cached): :func:`._rls.weights_solver`."""
         key = _cache_key("solvers", reg)
         if key not in self.solved:
-            self.solved[key] = tuple(
-                _posterior.solver_at_reg(s.precision, s.inverse, self.reg, reg) for s in self.components
-            )
+            self.solved[key] = tuple(_rls.weights_solver(s, self.reg, reg) for s in self.components)
         return self.solved[key]
 
     def weights(self, reg=None):
@@ -320,8 +318,8 @@ class AnalyticState:
                 self.solved[key] = tuple(s.weights for s in self.components)
             else:
                 self.solved[key] = tuple(
-                    _posterior.solve_at_reg(factor, inverse, s.cross)
-                    for (factor, inverse), s in zip(self._solvers(reg), self.components)
+                    _rls.solve_weights(s, self.reg, reg, solver)
+                    for solver, s in zip(self._solvers(reg), self.components)
                 )
         return self.solved[key]
 
@@ -333,11 +331,11 @@ class AnalyticState:
         """
         spectra = []
         for s in self.components:
-            eigenvalues, vectors = _posterior.gram_spectrum(self.reg, s.precision, s.inverse)
+            eigenvalues, vectors = _rls.gram_spectrum(self.reg, s.precision, s.inverse)
             spectra.append((eigenvalues, vectors, vectors.T @ s.cross))
         for reg in regs:
             weights = [
-                vectors @ _posterior.weights_at_reg(eigenvalues, rotated, reg)
+                vectors @ _rls.weights_at_reg(eigenvalues, rotated, reg)
                 for eigenvalues, vectors, rotated in spectra
             ]
             yield _logit_weights(weights, self.class_mass)
@@ -347,7 +345,7 @@ class AnalyticState:
         reg = self.reg if reg is None else float(reg)
         variance = 0.0
         for k, (factor, inverse) in enumerate(self._solvers(reg)):
-            variance += gamma[:, k] * _posterior.predictive_variance(student, factor, inverse)
+            variance += gamma[:, k] * _rls.predictive_variance(student, factor, inverse)
         return variance
 
     def logit_weights(self, reg=None):

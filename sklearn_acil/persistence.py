@@ -12,15 +12,15 @@ projection needs its own names added (``skops.io.get_untrusted_types`` lists the
 
 from ._alignment import AnalyticDomainAdapter, MomentAligner
 from ._open_set import OpenSetClassifier
-from ._analytic import (
+from ._analytic import AnalyticClassifier
+from ._pipeline import IncrementalPipeline
+from ._presets import (
     ACILClassifier,
-    AnalyticClassifier,
     GMMACILClassifier,
     HACILClassifier,
     SLAMClassifier,
     UACILClassifier,
 )
-from ._pipeline import IncrementalPipeline
 from ._rls import RLSState
 from ._session import SessionAligner
 from ._spatial import SpatialQuantizer

@@ -221,3 +221,15 @@ def test_skops_refuses_to_load_without_the_trusted_list():
     data = sio.dumps(SLAMClassifier(random_state=0).partial_fit(X, y))
     with pytest.raises(UntrustedTypesFoundException):
         sio.loads(data)
+
+
+def test_preset_pickled_under_its_former_module_loads():
+    # Pickles written before the presets moved to sklearn_acil._presets name them
+    # sklearn_acil._analytic.<Preset> (protocol 0 spells the class path as text).
+    X, y, tasks = _tasks()
+    clf = SLAMClassifier(random_state=0).partial_fit(*tasks[0], classes=np.arange(N_CLASSES))
+    data = pickle.dumps(clf, protocol=0)
+    assert b"sklearn_acil._presets\nSLAMClassifier" in data
+    old = pickle.loads(data.replace(b"sklearn_acil._presets\n", b"sklearn_acil._analytic\n"))
+    assert type(old) is SLAMClassifier
+    np.testing.assert_array_equal(old.decision_function(X), clf.decision_function(X))

@@ -1,5 +1,7 @@
-"""The recursive least-squares state (Eq. 15-16): each form against the closed form and each other."""
+"""The recursive least-squares state (Eq. 15-16): each form against the closed form and each other.
 
+Then W, the predictive variance and the reg path, at the state's reg or another.
+"""
 
 import pickle
 
@@ -8,6 +10,7 @@ import pytest
 
 from sklearn_acil import _rls
 from sklearn_acil._array_api import cholesky
+from sklearn_acil._targets import l2_rows
 
 
 def _rows(seed, n_rows, n_features=12, n_classes=5):
@@ -19,6 +22,17 @@ def _rows(seed, n_rows, n_features=12, n_classes=5):
 
 def _relative(a, b):
     return np.abs(a - b).max() / np.abs(b).max()
+
+
+REG = 0.1
+
+
+def _unit_rows(seed, n_rows, n_features=12):
+    return l2_rows(np.random.default_rng(seed).normal(size=(n_rows, n_features)))
+
+
+def _ridge_precision(rows, eta=1.0, reg=REG):
+    return reg * np.eye(rows.shape[1]) + eta * rows.T @ rows
 
 
 def test_woodbury_update_is_equation_16():
@@ -227,18 +241,6 @@ def test_auto_cost_model_counts_the_weights_of_a_predicting_stream():
     assert _rls.choose_form(cholesky, 32, "auto", predicting=True, horizon=10) == "woodbury"
 
 
-def test_idle_core_follows_the_load_average(monkeypatch):
-    monkeypatch.setattr(_rls, "_idle_reading", (-np.inf, False))
-    monkeypatch.setattr(_rls.os, "cpu_count", lambda: 2)
-    monkeypatch.setattr(_rls.os, "getloadavg", lambda: (1.2, 0.0, 0.0))
-    assert _rls.machine_has_idle_core()
-    # Read once a second: a new load within the second is not seen...
-    monkeypatch.setattr(_rls.os, "getloadavg", lambda: (3.5, 0.0, 0.0))
-    assert _rls.machine_has_idle_core()
-    monkeypatch.setattr(_rls, "_idle_reading", (-np.inf, True))
-    assert not _rls.machine_has_idle_core()
-
-
 def test_reindex_moves_carried_weights():
     X, Y = _rows(11, 10, n_classes=2)
     state = _rls.initial_state(12, 2, 0.1, "woodbury").replaced(weights=np.zeros((12, 2)))
@@ -246,31 +248,6 @@ def test_reindex_moves_carried_weights():
     wider = _rls.reindex_classes(state, np.array([0, 2]), 3)
     assert np.array_equal(wider.weights[:, [0, 2]], state.weights)
     assert _relative(wider.weights, wider.inverse @ wider.cross) < 1e-12
-
-
-@pytest.mark.parametrize("idle", [False, True])
-def test_small_work_runs_on_one_blas_thread(idle, monkeypatch):
-    from threadpoolctl import threadpool_info, threadpool_limits
-
-    monkeypatch.setattr(_rls, "machine_has_idle_core", lambda: idle)
-
-    def blas_threads():
-        return {info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"}
-
-    with threadpool_limits(limits=2, user_api="blas"):
-        with _rls.blas_threads(1e6):
-            assert blas_threads() == {1}
-        with _rls.blas_threads(1e6, symmetric=True):
-            assert blas_threads() == {1}
-        assert blas_threads() == {2}
-        with _rls.blas_threads(10 * _rls.SMALL_PRODUCT_FLOPS):
-            assert blas_threads() == {2}
-        # Symmetric work needs more flops to be split, unless a core is idle.
-        symmetric_small = _rls.IDLE_SMALL_SYMMETRIC_FLOPS if idle else _rls.SMALL_SYMMETRIC_FLOPS
-        with _rls.blas_threads(symmetric_small / 2, symmetric=True):
-            assert blas_threads() == {1}
-        with _rls.blas_threads(symmetric_small, symmetric=True):
-            assert blas_threads() == {2}
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
@@ -288,3 +265,77 @@ def test_numpy_cholesky_is_the_lower_factor_read_from_the_lower_triangle(dtype):
 def test_numpy_cholesky_of_an_indefinite_matrix_raises():
     with pytest.raises(np.linalg.LinAlgError, match="2-th leading minor"):
         cholesky(np.array([[1.0, 0.0], [2.0, 1.0]]), np)
+
+
+def test_predictive_variance_from_factor_and_inverse():
+    from scipy import linalg
+
+    precision = _ridge_precision(_unit_rows(9, 60), 1.1)
+    queries = _unit_rows(10, 7)
+    closed_form = np.array([z @ np.linalg.solve(precision, z) for z in queries])
+    factor = linalg.cholesky(precision, lower=False)
+    assert _relative(_rls.predictive_variance(queries, factor=factor), closed_form) < 1e-12
+    inverse = np.linalg.inv(precision)
+    assert _relative(_rls.predictive_variance(queries, inverse=inverse), closed_form) < 1e-12
+
+
+@pytest.mark.parametrize("reg_to", [1e-4, 0.1, 3.0, 100.0])
+def test_shifted_prior_equals_streaming_with_it(reg_to):
+    rows = _unit_rows(11, 40)
+    precision = _ridge_precision(rows, reg=REG)
+    expected = _ridge_precision(rows, reg=reg_to)
+    assert _relative(_rls.shift_precision(precision, REG, reg_to), expected) < 1e-13
+    shifted = _rls.shift_inverse(np.linalg.inv(precision), REG, reg_to)
+    assert _relative(shifted, np.linalg.inv(expected)) < 1e-10
+
+
+@pytest.mark.parametrize("stored", ["precision", "inverse"])
+def test_one_eigendecomposition_gives_every_reg(stored):
+    rows = _unit_rows(12, 30)
+    cross = rows.T @ np.random.default_rng(2).random((30, 4))
+    cross[:, 3] = 0.0  # a class never learned
+    precision = _ridge_precision(rows, 0.96)
+    given = {"precision": precision} if stored == "precision" else {"inverse": np.linalg.inv(precision)}
+    eigenvalues, vectors = _rls.gram_spectrum(REG, **given)
+    rotated_cross = vectors.T @ cross
+    for reg in np.logspace(-4, 2, 7):
+        closed_form = np.linalg.solve(precision + (reg - REG) * np.eye(12), cross)
+        weights = vectors @ _rls.weights_at_reg(eigenvalues, rotated_cross, reg)
+        assert _relative(weights, closed_form) < 1e-9
+        assert np.all(weights[:, 3] == 0.0)
+
+
+@pytest.mark.parametrize("stored", ["precision", "lower triangle", "inverse", "both"])
+@pytest.mark.parametrize("reg_to", [REG, 2.0])
+def test_one_solve_of_w_at_the_state_reg_or_another(stored, reg_to):
+    rows = _unit_rows(14, 30)
+    cross = rows.T @ np.random.default_rng(3).random((30, 4))
+    precision = _ridge_precision(rows)
+    # A precision kept as its lower triangle: the upper one holds stale numbers, never read.
+    stale = np.tril(precision) + np.triu(np.full_like(precision, -7.0), 1)
+    state = {
+        "precision": _rls.RLSState(precision, None, cross),
+        "lower triangle": _rls.RLSState(None, None, cross, precision_lower=stale),
+        "inverse": _rls.RLSState(None, np.linalg.inv(precision), cross),
+        "both": _rls.RLSState(precision, np.linalg.inv(precision), cross),
+    }[stored]
+    factor, inverse = solver = _rls.weights_solver(state, REG, reg_to)
+    assert (factor is None) != (inverse is None)
+    closed_form = np.linalg.solve(precision + (reg_to - REG) * np.eye(12), cross)
+    assert _relative(_rls.solve_weights(state, REG, reg_to, solver), closed_form) < 1e-10
+    assert np.array_equal(_rls.solve_weights(state, REG, reg_to), _rls.solve_weights(state, REG, reg_to, solver))
+    variance = _rls.predictive_variance(rows[:5], factor, inverse)
+    shifted = precision + (reg_to - REG) * np.eye(12)
+    assert _relative(variance, np.einsum("ij,ji->i", rows[:5], np.linalg.solve(shifted, rows[:5].T))) < 1e-10
+
+
+def test_a_carried_w_is_the_solve_at_the_state_reg_only():
+    rows = _unit_rows(15, 30)
+    cross = rows.T @ np.random.default_rng(4).random((30, 3))
+    precision = _ridge_precision(rows)
+    carried = np.full((12, 3), 5.0)
+    state = _rls.RLSState(precision, None, cross, weights=carried)
+    assert _rls.solve_weights(state) is carried
+    assert _rls.solve_weights(state, REG, REG) is carried
+    closed_form = np.linalg.solve(precision + (2.0 - REG) * np.eye(12), cross)
+    assert _relative(_rls.solve_weights(state, REG, 2.0), closed_form) < 1e-10

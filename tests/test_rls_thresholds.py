@@ -21,7 +21,7 @@ import pytest
 from _oracle import Params, component_statistics, single_component_logits
 from scipy import linalg, sparse
 
-from sklearn_acil import AnalyticClassifier, _call_statistics, _rls
+from sklearn_acil import AnalyticClassifier, _blas_threads, _call_statistics, _rls
 
 N_CLASSES = 6
 SIDES = {
@@ -37,7 +37,7 @@ def side(request, monkeypatch):
     """Every size threshold of the core set so that the work falls on one side."""
     values = SIDES[request.param]
     for name in ("SMALL_PRODUCT_FLOPS", "SMALL_SYMMETRIC_FLOPS", "IDLE_SMALL_SYMMETRIC_FLOPS"):
-        monkeypatch.setattr(_rls, name, values["flops"])
+        monkeypatch.setattr(_blas_threads, name, values["flops"])
     monkeypatch.setattr(_rls, "EXPLICIT_FACTOR_INVERSE_ROWS", values["explicit_rows"])
     monkeypatch.setattr(_call_statistics, "DENSE_ONEHOT_FLOPS", values["dense_onehot"])
     return request.param

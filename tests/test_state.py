@@ -3,14 +3,14 @@
 import numpy as np
 
 from sklearn_acil import AnalyticClassifier
-from sklearn_acil import _posterior, _state
+from sklearn_acil import _state, _unlearning
 
 
 def test_appended_records_equal_the_whole_table_and_keep_earlier_blocks():
     rng = np.random.default_rng(0)
     n_calls = 2 * _state.CALL_RECORD_BLOCK + 5
     etas = rng.uniform(0.5, 1.5, n_calls)
-    fingerprints = rng.normal(size=(n_calls, _posterior.FINGERPRINT_SIZE))
+    fingerprints = rng.normal(size=(n_calls, _unlearning.FINGERPRINT_SIZE))
     records = ()
     first_block = None
     for eta, fingerprint in zip(etas, fingerprints):
@@ -36,7 +36,7 @@ def test_snapshot_reads_its_calls_in_order():
         est.partial_fit(X[chunk], y[chunk], classes=[0, 1, 2])
     snapshot = est._snapshot
     assert snapshot.call_etas.shape == (6,)
-    assert snapshot.call_fingerprints.shape == (6, _posterior.FINGERPRINT_SIZE)
+    assert snapshot.call_fingerprints.shape == (6, _unlearning.FINGERPRINT_SIZE)
     # Each record's first sum is its call's total weight (10 rows of weight 1).
     np.testing.assert_allclose(snapshot.call_fingerprints[:, 0], 10.0)
     # Unchanged label set and partition: the next snapshot keeps the same arrays.

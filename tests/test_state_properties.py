@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from sklearn.random_projection import GaussianRandomProjection
 
-from sklearn_acil import AnalyticClassifier, _posterior, _rls, _state
+from sklearn_acil import AnalyticClassifier, _rls, _state, _unlearning
 
 
 def test_read_only_keeps_only_a_frozen_c_ordered_array_of_its_own():
@@ -35,7 +35,7 @@ def _stream(seed, n_rows=120, n_features=8, n_classes=6):
 def test_snapshot_arrays_are_read_only_copies_of_their_inputs():
     classes, learned = np.arange(3), np.array([True, False, True])
     class_mass, centers = np.ones((1, 3)), np.zeros((1, 4))
-    records = (np.ones((2, 1 + _posterior.FINGERPRINT_SIZE)),)
+    records = (np.ones((2, 1 + _unlearning.FINGERPRINT_SIZE)),)
     state = _state.AnalyticState(
         classes, learned, (_rls.initial_state(4, 3, 0.1, "cholesky"),), class_mass, None, centers,
         n_calls=2, reg=0.1, call_records=records,
@@ -67,7 +67,7 @@ def test_a_state_with_no_calls_has_no_call_record():
     state = _state.AnalyticState.initial(np.arange(3), None, np.zeros((1, 4)), reg=0.1, solver="auto")
     assert state.n_calls == 0 and state.call_records == ()
     assert state.call_etas.shape == (0,)
-    assert state.call_fingerprints.shape == (0, _posterior.FINGERPRINT_SIZE)
+    assert state.call_fingerprints.shape == (0, _unlearning.FINGERPRINT_SIZE)
     component = state.components[0]
     assert component.has_precision and component.has_inverse  # "auto" starts with both, free here
     np.testing.assert_array_equal(state.class_counts, np.zeros(3))

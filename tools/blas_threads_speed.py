@@ -1,6 +1,6 @@
 """A predict-ready stream with the library's BLAS thread limits against none, alternating.
 
-``sklearn_acil._rls.blas_threads`` keeps small dense work on one BLAS thread. This
+``sklearn_acil._blas_threads.blas_threads`` keeps small dense work on one BLAS thread. This
 measures what that is worth on the machine at hand: one process, BLAS allowed
 ``--threads`` threads, two estimators streaming the same calls (``partial_fit`` of B
 rows, then ``decision_function`` of one row), turn by turn: one with the library's
@@ -23,7 +23,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from benchmarks.speed.timing import gaussian_batches
-from sklearn_acil import AnalyticClassifier, _rls
+from sklearn_acil import AnalyticClassifier, _blas_threads
 
 from ._stream import add_stream_arguments, fastest_alternating, stream
 
@@ -32,15 +32,15 @@ _THRESHOLDS = ("SMALL_PRODUCT_FLOPS", "SMALL_SYMMETRIC_FLOPS", "IDLE_SMALL_SYMME
 
 def _turn(est, calls, classes, limited):
     """Seconds per call of one pass over ``calls``, with the library's thresholds or none."""
-    saved = {name: getattr(_rls, name) for name in _THRESHOLDS}
+    saved = {name: getattr(_blas_threads, name) for name in _THRESHOLDS}
     if not limited:
         for name in _THRESHOLDS:
-            setattr(_rls, name, 0.0)
+            setattr(_blas_threads, name, 0.0)
     try:
         return stream(est, calls, classes)
     finally:
         for name, value in saved.items():
-            setattr(_rls, name, value)
+            setattr(_blas_threads, name, value)
 
 
 def measure(d, n_classes, batch, rounds, turn_rows=2048, seed=0):

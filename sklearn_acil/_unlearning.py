@@ -1,21 +1,18 @@
-"""The analytic state read as a Gaussian posterior: remove rows, predictive variance, prior.
+"""Unlearning: removing a learned call's rows from the analytic state, and recognizing that call.
 
 The paper reads the recursion of Eq. 16 as Kalman covariance propagation: ``R`` is
 the posterior precision of the weights under the prior precision ``reg * I``, and
-``K = R^{-1}`` their posterior covariance (up to the noise scale). Three exact
-operations follow, each a pure function on arrays here:
+``K = R^{-1}`` their posterior covariance. Removing rows is that recursion run
+backwards, and it is exact: ``R - eta Z^T Z`` and ``Q - Z^T Y``, in the Cholesky
+form directly and in the Woodbury form with the matrix inversion lemma run backwards
+(the sign of Eq. 16 flipped). The Gram part ``R - reg I`` of an honest state is a
+sum of Gram matrices, positive semi-definite; a downdate that breaks that removed
+rows that were never learned (or removed them twice) and is refused.
 
-* **removing rows** (unlearning): ``R - eta Z^T Z`` and ``Q - Z^T Y``, in the
-  Cholesky form directly and in the Woodbury form with the matrix inversion lemma
-  run backwards (the sign of Eq. 16 flipped). The Gram part ``R - reg I`` of an
-  honest state is a sum of Gram matrices, positive semi-definite; a downdate that
-  breaks that removed rows that were never learned (or removed them twice) and is
-  refused;
-* **predictive variance** ``z^T R^{-1} z`` of a row (the Kalman filter's
-  innovation variance without the noise term), from a Cholesky factor or from K;
-* **changing the prior** ``reg`` after the rows: ``R + (r - reg) I``, or, from one
-  eigendecomposition ``R - reg I = V diag(lambda) V^T``, ``W(r) = V diag(1 / (lambda
-  + r)) V^T Q`` for every candidate ``r`` at once (a matrix product each, no solve).
+To remove a call, the state keeps per learned call a fingerprint: a few
+order-independent sums of its rows and labels (:func:`call_fingerprint`), so that
+the rows passed to remove it are matched to the call they came from, without
+keeping any row.
 
 Nothing here modifies its inputs, so a caller whose operation fails keeps its state.
 """
@@ -25,8 +22,6 @@ import zlib
 
 import numpy as np
 from scipy import linalg
-
-from ._array_api import add_to_diagonal, cho_factor, cho_solve, namespace, solve_triangular
 
 # The Gram part R - reg I may come out of a downdate slightly indefinite by
 # rounding: tolerate eigenvalues down to -(this * reg + its share of the removed trace).
@@ -236,110 +231,3 @@ def matching_call(fingerprints, fingerprint, rtol=1e-8):
         if np.all(np.abs(recorded - fingerprint) <= rtol * scale):
             return index
     return None
-
-
-# --- predictive variance ------------------------------------------------------------
-
-
-def predictive_variance(rows, factor=None, inverse=None):
-    """``z^T R^{-1} z`` for every row ``z`` (n_samples,).
-
-    From ``factor``, the upper Cholesky factor ``U`` of ``R = U^T U`` (n d^2 / 2 flops
-    by a triangular solve), or from ``inverse`` = K (n d^2 flops). No d x d
-    factorization or inversion is made here.
-    """
-    xp = namespace(rows)
-    if xp is not np:
-        if inverse is not None:
-            return xp.sum((rows @ inverse) * rows, axis=1)
-        whitened = solve_triangular(factor, rows.T, xp, lower=False, transposed=True)
-        return xp.sum(whitened * whitened, axis=0)
-    if inverse is not None:
-        return np.einsum("ij,ij->i", rows @ inverse, rows)
-    whitened = linalg.solve_triangular(factor, rows.T, trans="T", check_finite=False)
-    return np.einsum("ij,ij->j", whitened, whitened)
-
-
-# --- the prior reg after the rows ---------------------------------------------------
-
-
-def solver_at_reg(precision, inverse, reg_from, reg_to):
-    """What solving ``W`` and the variances at ``reg_to`` needs of one component.
-
-    A stored ``K`` (``inverse``), shifted to ``reg_to`` if needed (one d x d solve);
-    otherwise the upper Cholesky factor of the shifted ``R``. Returns ``(factor,
-    inverse)`` with exactly one of them set.
-    """
-    if inverse is not None and (precision is None or reg_from == reg_to):
-        if reg_from != reg_to:
-            inverse = shift_inverse(inverse, reg_from, reg_to)
-        return None, inverse
-    if reg_from != reg_to:
-        precision = shift_precision(precision, reg_from, reg_to)
-    return cho_factor(precision, namespace(precision)), None
-
-
-def solve_at_reg(factor, inverse, cross):
-    """``W = R^{-1} Q`` from :func:`solver_at_reg`'s factor or inverse."""
-    if inverse is not None:
-        return inverse @ cross
-    return cho_solve(factor, cross, namespace(factor))
-
-
-def shift_precision(precision, reg_from, reg_to):
-    """``R + (reg_to - reg_from) I``: the precision of the same rows under another prior."""
-    return add_to_diagonal(precision + 0.0, reg_to - reg_from, namespace(precision))
-
-
-def shift_inverse(inverse, reg_from, reg_to):
-    """``(K^{-1} + delta I)^{-1} = (I + delta K)^{-1} K`` with ``delta = reg_to - reg_from``.
-
-    ``I + delta K`` has eigenvalues ``(lambda + reg_to) / (lambda + reg_from)``, so
-    its condition number is at most ``max(reg_to / reg_from, reg_from / reg_to)``.
-    """
-    xp = namespace(inverse)
-    system = add_to_diagonal((reg_to - reg_from) * inverse, 1.0, xp)
-    if xp is np:
-        shifted = linalg.solve(system, inverse, assume_a="sym", check_finite=False)
-    else:
-        shifted = xp.linalg.solve(system, inverse)
-    return (shifted + shifted.T) / 2
-
-
-def gram_spectrum(reg, precision=None, inverse=None):
-    """Eigenvalues and eigenvectors of the Gram part ``G = R - reg I``.
-
-    From ``precision`` (R) or ``inverse`` (K, whose eigenvalues are ``1 / (lambda +
-    reg)``). Eigenvalues are clipped at 0: G is positive semi-definite and rounding
-    must not give a candidate ``r`` a pole.
-
-    Returns
-    -------
-    eigenvalues : ndarray of shape (d,)
-    eigenvectors : ndarray of shape (d, d)
-        Orthonormal columns.
-    """
-    xp = namespace(precision, inverse)
-    if xp is not np:
-        if precision is not None:
-            values, vectors = xp.linalg.eigh(precision)
-            values = values - reg
-        else:
-            values, vectors = xp.linalg.eigh(inverse)
-            values = 1.0 / values - reg
-        return xp.clip(values, min=0.0), vectors
-    if precision is not None:
-        values, vectors = linalg.eigh(precision, check_finite=False)
-        values = values - reg
-    else:
-        values, vectors = linalg.eigh(inverse, check_finite=False)
-        values = 1.0 / values - reg
-    return np.maximum(values, 0.0), vectors
-
-
-def weights_at_reg(eigenvalues, rotated_cross, reg):
-    """``W(reg)`` in the eigenbasis: ``diag(1 / (lambda + reg)) V^T Q`` (d x C).
-
-    ``V @ weights_at_reg(...)`` is ``(G + reg I)^{-1} Q``.
-    """
-    return rotated_cross / (eigenvalues + reg)[:, np.newaxis]

@@ -967,7 +967,7 @@ SCORE_KINDS = (*LOGIT_KINDS, "variance", *FEATURE_KINDS)
 
 
 def _as_state_dtype(X, xp):
-    """Validated rows as float64, the state's dtype (SPEC §2), in their namespace."""
+    """Validated rows as float64 in their namespace: the state is float64 whatever the input dtype."""
     if xp is np:
         return X.astype(np.float64, copy=False)
     return xp.astype(X, state_dtype(xp, device(X)), copy=False)

@@ -76,12 +76,13 @@ def device(array):
 
 
 def state_dtype(xp, array_device):
-    """The dtype of the analytic state on ``array_device``: float64 (SPEC §2).
+    """The dtype of the analytic state on ``array_device``: float64, whatever the input dtype.
 
-    A device without float64 (Apple's MPS) cannot hold the state: float32
-    recursions lose 5e-5 relative on W on well-conditioned rows and fail on
-    clustered class-incremental streams (SPEC §6), so this raises rather than
-    silently computing in float32.
+    The state sums every call's statistics, and a float32 recursion builds up
+    rounding call after call. A device without float64 (Apple's MPS) therefore
+    cannot hold the state: float32 recursions lose 5e-5 relative on W on
+    well-conditioned rows and fail on clustered class-incremental streams, so
+    this raises rather than silently computing in float32.
     """
     if xp is np or _max_precision_float_dtype(xp, array_device) == xp.float64:
         return xp.float64

@@ -6,12 +6,7 @@ pipeline adds ``fit_resample``: a new verb, its own metadata routes, and the
 ordinary ``fit`` / ``predict`` / ``score`` left as they are.
 """
 
-import copy
-import dataclasses
-from contextlib import contextmanager
-
-import numpy as np
-from sklearn.base import BaseEstimator, _fit_context
+from sklearn.base import _fit_context
 from sklearn.pipeline import Pipeline, _final_estimator_has, _name_estimators
 from sklearn.utils import Bunch
 from sklearn.utils.metadata_routing import (
@@ -22,7 +17,7 @@ from sklearn.utils.metadata_routing import (
 )
 from sklearn.utils.metaestimators import available_if
 
-from ._utils import restore_attributes
+from ._utils import all_or_nothing
 
 __all__ = ["IncrementalPipeline", "make_incremental_pipeline"]
 
@@ -57,84 +52,6 @@ def _is_stream_safe(step):
 
 def _can_update(step):
     return hasattr(step, "partial_fit_transform") or hasattr(step, "partial_fit")
-
-
-def _same_state(value, saved, depth=0):
-    """Whether ``value`` still equals ``saved``, its deep copy from before the call.
-
-    Arrays by dtype, shape and content; lists, tuples, dicts, estimators and
-    dataclasses (the analytic state record) item by item, a few levels deep;
-    anything else by ``==``. When unsure (an object without a meaningful
-    ``==``, or deeper than that), the answer is no.
-    """
-    if isinstance(value, np.ndarray) or isinstance(saved, np.ndarray):
-        return (
-            type(value) is type(saved)
-            and value.dtype == saved.dtype
-            and value.shape == saved.shape
-            and np.array_equal(value, saved, equal_nan=value.dtype.kind in "fc")
-        )
-    if type(value) is not type(saved) or depth > 4:
-        return False
-    if isinstance(value, (list, tuple)):
-        return len(value) == len(saved) and all(
-            _same_state(a, b, depth + 1) for a, b in zip(value, saved)
-        )
-    if isinstance(value, dict):
-        return value.keys() == saved.keys() and all(
-            _same_state(value[key], saved[key], depth + 1) for key in value
-        )
-    if isinstance(value, BaseEstimator) or dataclasses.is_dataclass(value):
-        return _same_state(vars(value), vars(saved), depth + 1)
-    try:
-        return bool(value == saved)
-    except Exception:  # an == that returns an array or refuses the comparison
-        return False
-
-
-@contextmanager
-def _all_or_nothing():
-    """Restore every step the block touched if the block raises.
-
-    The block registers each step with the yielded ``save`` before calling it.
-    A step is saved twice: its attribute dict (the objects themselves) and a
-    deep copy (by the step's own copy protocol, so a skorch net copies its
-    torch modules and optimizer together), because scikit-learn steps may
-    update arrays in place (``SGDClassifier.coef_``). On error each attribute
-    gets its own object back if it still equals the copy, else the copy; so
-    a step that only rebinds its attributes is restored object for object
-    (``joblib.hash`` equal, views included), and the step objects themselves
-    stay the ones every reference points to. A step that cannot be
-    deep-copied is saved by its attribute dict only, and so is a step that
-    declares (class attribute ``_rebinds_state = True``, the analytic
-    classifiers) that it never changes an object it holds, only rebinds its
-    attributes to new ones: its deep copy (a d x d matrix per component, about
-    10% of a small-batch call at d = 384) would restore nothing the dict does not.
-    """
-    saved = []
-
-    def save(step):
-        deep = None
-        if getattr(step, "_rebinds_state", False) is not True:
-            try:
-                deep = vars(copy.deepcopy(step))
-            except Exception:  # not deep-copyable: rebinding steps are still restored
-                deep = None
-        saved.append((step, dict(vars(step)), deep))
-
-    try:
-        yield save
-    except BaseException:
-        for step, attributes, deep in reversed(saved):
-            if deep is not None:
-                attributes = {
-                    name: deep[name]
-                    if name in deep and not _same_state(value, deep[name])
-                    else value
-                    for name, value in attributes.items()
-                }
-            restore_attributes(step, attributes)
-        raise
 
 
 def _partial_fit_transform_one(step, X, y, params):
@@ -306,7 +223,10 @@ class IncrementalPipeline(Pipeline):
         self.steps = list(self.steps)
         self._validate_steps()
         updated = self._check_update_steps()
-        with _all_or_nothing() as save:
+        # Each step is saved before it learns: with a deep copy (a scikit-learn step
+        # may update its arrays in place), or by its attribute dict alone for the
+        # analytic classifiers, which only rebind theirs (_rebinds_state).
+        with all_or_nothing() as save:
             Xt = X
             for _, name, step in self._iter(with_final=False, filter_passthrough=True):
                 if name in updated or _is_stream_safe(step) or not _is_fitted(step):

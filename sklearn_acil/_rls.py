@@ -1,4 +1,4 @@
-"""Recursive least-squares statistics of the analytic classifier (paper Eq. 15-16).
+"""Recursive least-squares statistics of the analytic classifier (paper Eq. 15-16), and the solve of its W.
 
 The analytic classifier is ridge regression solved recursively. Its state is the
 precision ``R = reg * I + sum_t eta_t X_t^T X_t`` (d x d) and the cross-correlation
@@ -20,12 +20,20 @@ Every function here is pure: it returns new arrays and never modifies its inputs
 that an estimator whose update fails half-way keeps its previous state. Row weights
 enter as ``sqrt(w) * X`` so that both forms see ``X^T diag(w) X``.
 
-The state is float64 (SPEC §2). A call's big products (the Gram product, or the
-Woodbury form's ``Z K``, ``Z K Z^T``, ``L^{-1} Z K`` and ``G^T G``) may run in
-float32 (``compute_dtype="float32"``): their results are cast to float64 and
-accumulated into the float64 R or K, Q and W, so rounding does not build up in the
-state as it does in a float32 recursion. The default, ``"float64"``, runs every
-product in float64.
+The state is float64 whatever the rows' dtype, since it sums every call. A call's big
+products (the Gram product, or the Woodbury form's ``Z K``, ``Z K Z^T``,
+``L^{-1} Z K`` and ``G^T G``) may run in float32 (``compute_dtype="float32"``):
+their results are cast to float64 and accumulated into the float64 R or K, Q and W,
+so rounding does not build up in the state as it does in a float32 recursion. The
+default, ``"float64"``, runs every product in float64.
+
+W is solved in one place, :func:`solve_weights`, at the prior ``reg * I`` that R
+contains or at another one: R is the posterior precision of the weights under the
+prior precision ``reg * I``, so another ``reg`` only shifts its diagonal
+(:func:`shift_precision`, :func:`shift_inverse`), and one eigendecomposition of
+``R - reg I`` gives W at every candidate ``reg`` at once (:func:`gram_spectrum`).
+The same Cholesky factor or K gives the predictive variance ``z^T R^{-1} z`` of a
+row (:func:`predictive_variance`).
 """
 
 import functools

@@ -1,26 +1,72 @@
-"""Small helpers shared by the estimators: all-or-nothing calls and a growing label set."""
+"""Small helpers shared by the estimators and the pipeline: all-or-nothing calls and a growing label set."""
 
+import copy
+import dataclasses
 import warnings
 from contextlib import contextmanager
 
 import numpy as np
+from sklearn.base import BaseEstimator
 from sklearn.utils.multiclass import check_classification_targets, unique_labels
 
 
 @contextmanager
+def all_or_nothing():
+    """Put back every object the block registered if the block raises.
+
+    The block registers each object with the yielded ``save`` before it changes
+    it. An object is saved twice: its attribute dict (the objects themselves) and
+    a deep copy (by the object's own copy protocol, so a skorch net copies its
+    torch modules and optimizer together), because scikit-learn estimators may
+    update arrays in place (``SGDClassifier.coef_``). On error each attribute
+    gets its own object back if it still equals the copy, else the copy; so an
+    object that only rebinds its attributes is restored object for object
+    (``joblib.hash`` equal, views included), and the objects themselves stay the
+    ones every reference points to. An object that cannot be deep-copied is
+    saved by its attribute dict only, and so is one that declares (class
+    attribute ``_rebinds_state = True``, the analytic classifiers; or
+    ``save(obj, rebinds=True)``) that it never changes an object it holds, only
+    rebinds its attributes to new ones: its deep copy (a d x d matrix per
+    component, about 10% of a small-batch call at d = 384) would restore nothing
+    the dict does not.
+    """
+    saved = []
+
+    def save(obj, rebinds=None):
+        if rebinds is None:
+            rebinds = getattr(obj, "_rebinds_state", False) is True
+        deep = None
+        if not rebinds:
+            try:
+                deep = vars(copy.deepcopy(obj))
+            except Exception:  # not deep-copyable: rebinding objects are still restored
+                deep = None
+        saved.append((obj, dict(vars(obj)), deep))
+
+    try:
+        yield save
+    except BaseException:
+        for obj, attributes, deep in reversed(saved):
+            if deep is not None:
+                attributes = {
+                    name: deep[name] if name in deep and not _same_state(value, deep[name]) else value
+                    for name, value in attributes.items()
+                }
+            restore_attributes(obj, attributes)
+        raise
+
+
+@contextmanager
 def rollback_on_error(estimator):
-    """Restore ``estimator.__dict__`` if the block raises.
+    """Restore ``estimator``'s attributes if the block raises (:func:`all_or_nothing` of one estimator).
 
     The estimators never modify their arrays in place (every update builds new
-    arrays and assigns them), so a shallow copy of the attribute dict is enough to
-    put the estimator back exactly as it was before a failed call.
+    arrays and assigns them), so their attribute dict is enough to put the
+    estimator back exactly as it was before a failed call: no deep copy.
     """
-    saved = dict(estimator.__dict__)
-    try:
+    with all_or_nothing() as save:
+        save(estimator, rebinds=True)
         yield
-    except BaseException:
-        restore_attributes(estimator, saved)
-        raise
 
 
 def restore_attributes(obj, saved):
@@ -37,6 +83,37 @@ def restore_attributes(obj, saved):
             current[name] = value
     for name in [name for name in current if name not in saved]:
         del current[name]
+
+
+def _same_state(value, saved, depth=0):
+    """Whether ``value`` still equals ``saved``, its deep copy from before the call.
+
+    Arrays by dtype, shape and content; lists, tuples, dicts, estimators and
+    dataclasses (the analytic state record) item by item, a few levels deep;
+    anything else by ``==``. When unsure (an object without a meaningful
+    ``==``, or deeper than that), the answer is no.
+    """
+    if isinstance(value, np.ndarray) or isinstance(saved, np.ndarray):
+        return (
+            type(value) is type(saved)
+            and value.dtype == saved.dtype
+            and value.shape == saved.shape
+            and np.array_equal(value, saved, equal_nan=value.dtype.kind in "fc")
+        )
+    if type(value) is not type(saved) or depth > 4:
+        return False
+    if isinstance(value, (list, tuple)):
+        return len(value) == len(saved) and all(_same_state(a, b, depth + 1) for a, b in zip(value, saved))
+    if isinstance(value, dict):
+        return value.keys() == saved.keys() and all(
+            _same_state(value[key], saved[key], depth + 1) for key in value
+        )
+    if isinstance(value, BaseEstimator) or dataclasses.is_dataclass(value):
+        return _same_state(vars(value), vars(saved), depth + 1)
+    try:
+        return bool(value == saved)
+    except Exception:  # an == that returns an array or refuses the comparison
+        return False
 
 
 def grow_label_set(known, declared, y):

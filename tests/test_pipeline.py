@@ -457,7 +457,7 @@ def test_an_analytic_final_step_is_restored_without_a_deep_copy(monkeypatch):
         raise RuntimeError("injected failure")
 
     with monkeypatch.context() as patch:
-        patch.setattr("sklearn_acil._pipeline.copy.deepcopy", recording_deepcopy)
+        patch.setattr("sklearn_acil._utils.copy.deepcopy", recording_deepcopy)
         patch.setattr(analytic, "absorb", absorb_fails)
         with pytest.raises(RuntimeError, match="injected failure"):
             pipe.partial_fit(*tasks[2])

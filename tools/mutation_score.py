@@ -97,11 +97,16 @@ EQUIVALENT = [
     # Gram update's path (syrk of a copy, or numpy's X^T X plus R): tests/test_rls_thresholds.py
     # runs every equivalence test through both sides of every threshold, so either choice
     # gives the same numbers.
-    ("sklearn_acil._rls", "machine_has_idle_core|is_small_work|blas_threads|_OneBlasThread\\..*",
+    ("sklearn_acil._blas_threads", "machine_has_idle_core|is_small_work|blas_threads|_OneBlasThread\\..*",
      lambda r, a: True,
      "chooses the BLAS thread count (and the Gram update's path, both tested equal): speed only"),
     ("sklearn_acil._rls", ".*", lambda r, a: r.startswith("with blas_threads(") and a.startswith("with blas_threads("),
      "the work size given to blas_threads only chooses the BLAS thread count: speed only"),
+    ("sklearn_acil._rls", "_solve_threads", lambda r, a: True,
+     "the thread context of solving W: the work size and kind only choose the BLAS thread count: speed only"),
+    ("sklearn_acil._rls", "solve_weights|weights_solver",
+     lambda r, a: r.startswith("with _solve_threads(") and a.startswith("with _solve_threads("),
+     "which work size solve_weights' thread context is given only chooses the BLAS thread count: speed only"),
     ("sklearn_acil._rls", "gram_update", lambda r, a: r.startswith(("flops = ", "if is_small_work(")),
      "the work size only chooses the thread count and the Gram path, both tested equal: speed only"),
     ("sklearn_acil._rls", "_lower_solver", _replaced("<= EXPLICIT_FACTOR_INVERSE_ROWS", "< EXPLICIT_FACTOR_INVERSE_ROWS"),
@@ -117,8 +122,11 @@ EQUIVALENT = [
     ("sklearn_acil._rls", "woodbury_update", lambda r, a: r.startswith("factor = cholesky(capacitance")
      and _same_without("overwrite")(r, a.replace("overwrite=False", "").replace("overwrite=None", "")),
      "the capacitance is a temporary of this call: factoring it in place or in a copy gives the same factor"),
-    ("sklearn_acil._rls", "_cho_solve_lower", lambda r, a: _same_without("clean")(r, a) or a == r.replace("clean=0", "clean=1"),
-     "dpotrs(lower=0) reads only the factor's upper triangle: zeroing the other one (clean) changes nothing it reads"),
+    ("sklearn_acil._rls", "_upper_factor_of_lower", lambda r, a: _same_without("clean")(r, a) or a == r.replace("clean=0", "clean=1"),
+     "dpotrs(lower=0) and the upper triangular solve of the variance read only the factor's upper triangle: "
+     "zeroing the other one (clean) changes nothing they read"),
+    ("sklearn_acil._rls", "shift_inverse", _same_without("assume_a"),
+     "a general LU solve of the symmetric positive definite I + delta K gives the symmetric solve's answer to rounding"),
     ("sklearn_acil._state", "merged", lambda r, a: r.startswith('form = "woodbury" if solver == "woodbury" else "cholesky"')
      and a.startswith('form = "woodbury" if solver == "woodbury" else ') and "cholesky" in a.lower(),
      "merge_states only tests form == 'woodbury': any other value is the Cholesky form"),

@@ -18,7 +18,7 @@ def thread_sweep(sizes=(128, 256, 384, 512, 768, 1024, 1536), rounds=5, n_classe
     ``K X^T`` of a 256-row Woodbury step (``2 * 256 d^2``) and the Gram product of
     2048 rows (``2048 d^2``). Returns rows of ``{"d", "operation", "flops",
     "ms 1 thread", "ms 2 threads"}`` (fastest of ``rounds``), from which
-    the thresholds of ``sklearn_acil._rls.blas_threads`` are read.
+    the thresholds of ``sklearn_acil._blas_threads.blas_threads`` are read.
     """
     from scipy import linalg
     from threadpoolctl import ThreadpoolController

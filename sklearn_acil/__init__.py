@@ -3,20 +3,20 @@
 Public names are re-exported here; the implementation lives in private modules.
 """
 
-from ._analytic import (
+from ._analytic import AnalyticClassifier
+from ._doc_link import link_to_api_pages
+from ._open_set import OpenSetClassifier
+from ._pipeline import IncrementalPipeline, make_incremental_pipeline
+from ._place_recognizer import make_place_recognizer
+from ._presets import (
     VARIANT_NAMES,
     ACILClassifier,
-    AnalyticClassifier,
     GMMACILClassifier,
     HACILClassifier,
     SLAMClassifier,
     UACILClassifier,
     make_variant,
 )
-from ._doc_link import link_to_api_pages
-from ._open_set import OpenSetClassifier
-from ._pipeline import IncrementalPipeline, make_incremental_pipeline
-from ._place_recognizer import make_place_recognizer
 from ._spatial import SpatialQuantizer
 from ._subclass import HashedSubclassClassifier, center_rows
 from ._teacher import TaskSpecialistTeacher

@@ -11,15 +11,15 @@ projection needs its own names added (``skops.io.get_untrusted_types`` lists the
 """
 
 from ._open_set import OpenSetClassifier
-from ._analytic import (
+from ._analytic import _MOVED_TO_PRESETS, AnalyticClassifier
+from ._pipeline import IncrementalPipeline
+from ._presets import (
     ACILClassifier,
-    AnalyticClassifier,
     GMMACILClassifier,
     HACILClassifier,
     SLAMClassifier,
     UACILClassifier,
 )
-from ._pipeline import IncrementalPipeline
 from ._rls import RLSState
 from ._spatial import SpatialQuantizer
 from ._subclass import HashedSubclassClassifier, center_rows
@@ -52,9 +52,11 @@ _TRUSTED_CLASSES = (
 # Functions a step may hold (make_place_recognizer's FunctionTransformer).
 _TRUSTED_FUNCTIONS = (center_rows,)
 
-# The aligners' paths before they moved to sklearn_acil.alignment: files saved
-# then name them, and still load (those modules are kept as aliases).
+# Paths from before the aligners moved to sklearn_acil.alignment and the presets to
+# sklearn_acil._presets: files saved then name them, and still load (the old modules
+# answer those names).
 _MOVED_TYPES = (
+    *(f"sklearn_acil._analytic.{name}" for name in sorted(_MOVED_TO_PRESETS)),
     "sklearn_acil._alignment.AnalyticDomainAdapter",
     "sklearn_acil._alignment.MomentAligner",
     "sklearn_acil._session.SessionAligner",

@@ -206,10 +206,10 @@ def test_trusted_types_are_what_skops_reports_for_our_estimators():
 
 @pytest.mark.parametrize("how", ["pickle", "skops"])
 @pytest.mark.parametrize("old_path", _MOVED_TYPES)
-def test_aligner_saved_under_its_old_module_path_loads_and_continues(old_path, how, monkeypatch):
-    """A file saved before the aligners moved to sklearn_acil.alignment names their old path."""
+def test_estimator_saved_under_its_old_module_path_loads_and_continues(old_path, how, monkeypatch):
+    """A file saved before the aligners and presets moved names their old module path."""
     old_module, name = old_path.rsplit(".", 1)
-    make, learn, output = NUMPY_CASES[name]
+    make, learn, output = next(case for key, case in NUMPY_CASES.items() if key.split("-")[0] == name)
     X, _, tasks = _tasks()
     uninterrupted, est = make(), make()
     expected = [learn(uninterrupted, Xt, yt, t) for t, (Xt, yt) in enumerate(tasks)][1:]

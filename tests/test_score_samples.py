@@ -7,6 +7,7 @@ calls, a merge, an unlearn, Dask, pickle and skops.
 """
 
 import pickle
+from dataclasses import astuple
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from scipy.special import logsumexp
 from sklearn_acil import ACILClassifier, AnalyticClassifier, make_variant
 from sklearn_acil._analytic import SCORE_KINDS, _components_gram_factor
 from sklearn_acil._array_api import to_numpy
+from sklearn_acil._scores import FeatureModel
 from sklearn_acil._targets import l2_rows
 
 EXACT = 1e-12
@@ -185,6 +187,38 @@ def test_statistics_in_the_one_hot_state_equal_the_batch_ones():
     _check_statistics(_stream(ACILClassifier(solver="woodbury"), calls), *_all_rows(calls), rtol=1e-9)
 
 
+def test_statistics_and_models_are_cached_per_gram_factor_and_reg():
+    # One state read with several factors and regs, in an order where a cache that
+    # mixed them up would answer with an earlier entry.
+    calls = _uneven_calls()
+    snapshot = _stream(ACILClassifier(solver="cholesky"), calls)._snapshot
+    gram, sums, counts = (a.copy() for a in snapshot.feature_statistics(1.0))
+    doubled = snapshot.feature_statistics(0.5)
+    assert _relative(doubled[0], 2 * gram) <= EXACT
+    np.testing.assert_array_equal(doubled[1], sums)
+    np.testing.assert_array_equal(doubled[2], counts)
+    # No factor: the Gram matrix is not in R (teacher targets), and nothing is kept.
+    assert snapshot.feature_statistics(None) is None
+    for reg, factor in [(0.1, 1.0), (0.7, 1.0), (0.1, 0.5)]:
+        expected = FeatureModel.from_statistics(gram / factor, sums, counts, reg)
+        for got, want in zip(astuple(snapshot.feature_model(reg, factor)), astuple(expected)):
+            assert _relative(got, want) <= 1e-10, (reg, factor)
+    assert snapshot.feature_model(0.1, None) is None
+
+
+def test_a_merge_with_rows_whose_statistics_were_not_kept_keeps_none():
+    # Statistics are kept from the first call only: an estimator that starts keeping
+    # them later has none, and a merge with it cannot have all the rows' sums.
+    calls = _uneven_calls()
+    kept = _stream(make_variant("uacil", keep_feature_statistics=True), calls[:2])
+    late = _stream(make_variant("uacil"), calls[2:]).set_params(keep_feature_statistics=True)
+    for first, second in [(kept, late), (late, kept)]:
+        merged = pickle.loads(pickle.dumps(first)).merge(second)
+        assert merged._snapshot.feature_gram is None and merged._snapshot.feature_class_sums is None
+        with pytest.raises(ValueError, match="keep_feature_statistics=True"):
+            merged.score_samples(calls[0][0], kind="mahalanobis")
+
+
 def test_one_hot_state_keeps_no_copy():
     calls = _uneven_calls()
     clf = _stream(ACILClassifier(keep_feature_statistics=True), calls)
@@ -277,6 +311,30 @@ def test_score_samples_on_the_array_api_equals_numpy():
         for kind, got in scores.items():
             assert isinstance(got, torch.Tensor), kind
             assert _relative(got, ref.score_samples(query, kind=kind)) <= 1e-10, kind
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=IndexError,
+    reason="AnalyticState.feature_statistics reads the learned classes' counts with [0] on "
+    "a 2-D array, which the array API standard (array_api_strict) rejects; [0, :] is portable",
+)
+def test_feature_kinds_on_array_api_strict_equal_numpy():
+    # The strict namespace takes no numpy boolean mask and no partial index: the
+    # feature kinds must select the learned classes the portable way there too.
+    xps = pytest.importorskip("array_api_strict")
+    import sklearn
+
+    calls = _uneven_calls()
+    query = calls[2][0]
+    ref = _stream(ACILClassifier(), calls)
+    with sklearn.config_context(array_api_dispatch=True):
+        est = ACILClassifier()
+        for X, y, w in calls:
+            est.partial_fit(xps.asarray(X), xps.asarray(y), sample_weight=xps.asarray(w))
+        scores = {kind: est.score_samples(xps.asarray(query), kind=kind) for kind in SCORE_KINDS}
+    for kind, got in scores.items():
+        assert _relative(np.asarray(got), ref.score_samples(query, kind=kind)) <= 1e-10, kind
 
 
 def test_keep_feature_statistics_is_a_validated_parameter():

@@ -146,10 +146,16 @@ EQUIVALENT = [
      "making Y dense first saves the sparse products' time"),
     ("sklearn_acil._state", "_column_norms", _replaced('"ij,ij->j"', '"IJ,IJ->J"'),
      "einsum labels are letters of either case: the same contraction"),
-    ("sklearn_acil._state", "AnalyticState.logit_weights|AnalyticState._solvers",
+    ("sklearn_acil._state", "AnalyticState.logit_weights|AnalyticState._solvers|AnalyticState.feature_statistics",
      lambda r, a: r.startswith("key = _cache_key(") and a.startswith("key = _cache_key(")
-     and re.search(r'_cache_key\((None|"XX\w+XX"|"[A-Z_]+"), reg\)', a) is not None,
+     and re.search(r'_cache_key\((None|"XX\w+XX"|"[A-Z_]+"), (reg|gram_factor)\)', a) is not None,
      "the cache key is written and read in this method only: under another name it is the same cache"),
+    ("sklearn_acil._state", "AnalyticState.feature_statistics", _replaced("add_to_diagonal(gram - 0.0,", "add_to_diagonal(gram + 0.0,"),
+     "the - 0.0 only makes the copy that add_to_diagonal writes into; + 0.0 makes the same copy "
+     "(it may turn a -0.0 into +0.0, which compares equal and sums alike)"),
+    ("sklearn_acil._state", "AnalyticState.feature_statistics",
+     _replaced("counts[learned] if xp is np else", "counts[learned] if (xp is np) and False else"),
+     "on numpy the portable learned_columns(counts[None, :], learned)[0] is counts[learned]: the numpy branch is a shortcut"),
     ("sklearn_acil._rls", "_mirror_lower", _replaced("range(0, size, block)", "range(0, size, )"),
      "blocks that start at every row overlap, and each copies the same triangle entries: speed only"),
     ("sklearn_acil._rls", "gram_update", _replaced("state.precision_lower if state.has_precision else",

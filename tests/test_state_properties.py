@@ -71,6 +71,11 @@ def test_a_state_with_no_calls_has_no_call_record():
     component = state.components[0]
     assert component.has_precision and component.has_inverse  # "auto" starts with both, free here
     np.testing.assert_array_equal(state.class_counts, np.zeros(3))
+    # Feature statistics only when asked for, and then the sums over no row.
+    assert state.feature_gram is None and state.feature_class_sums is None
+    kept = _state.AnalyticState.initial(np.arange(3), None, np.zeros((2, 4)), reg=0.1, solver="auto", keep_features=True)
+    np.testing.assert_array_equal(kept.feature_gram, np.zeros((4, 4)))
+    np.testing.assert_array_equal(kept.feature_class_sums, np.zeros((4, 3)))
 
 
 def test_mixture_class_shares_sum_to_one_for_fractional_masses():
@@ -115,10 +120,15 @@ def test_the_initial_snapshot_is_on_the_device_of_the_partition():
 
     with sklearn.config_context(array_api_dispatch=True):
         centers = torch.zeros((2, 4), dtype=torch.float64, device="meta")
-        state = _state.AnalyticState.initial(np.arange(3), None, centers, reg=0.1, solver="cholesky")
+        state = _state.AnalyticState.initial(
+            np.arange(3), None, centers, reg=0.1, solver="cholesky", keep_features=True
+        )
     assert state.class_mass.device.type == "meta" and tuple(state.class_mass.shape) == (2, 3)
     assert all(c.precision.device.type == "meta" and c.cross.device.type == "meta" for c in state.components)
     assert all(not c.has_inverse for c in state.components)
+    # The sums are float64 whatever torch's default dtype (float32): exact sums, as numpy's.
+    for array, shape in [(state.class_mass, (2, 3)), (state.feature_gram, (4, 4)), (state.feature_class_sums, (4, 3))]:
+        assert array.device.type == "meta" and array.dtype == torch.float64 and tuple(array.shape) == shape
 
 
 def test_predictive_variance_defaults_to_the_states_reg():

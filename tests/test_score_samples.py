@@ -295,19 +295,24 @@ def test_a_failed_call_leaves_the_statistics_unchanged():
         np.testing.assert_array_equal(got, expected)
 
 
+def _array_api_scores(est, calls, query, asarray):
+    """Every kind's scores of ``query`` after streaming ``calls``, all in ``asarray``'s namespace."""
+    import sklearn
+
+    with sklearn.config_context(array_api_dispatch=True):
+        for X, y, w in calls:
+            est.partial_fit(asarray(X), asarray(y), sample_weight=asarray(w))
+        return {kind: est.score_samples(asarray(query), kind=kind) for kind in SCORE_KINDS}
+
+
 def test_score_samples_on_the_array_api_equals_numpy():
     torch = pytest.importorskip("torch")
-    import sklearn
 
     calls = _uneven_calls()
     query = calls[2][0]
     for build in (lambda: ACILClassifier(), lambda: make_variant("slam", random_state=0, keep_feature_statistics=True)):
         ref = _stream(build(), calls)
-        with sklearn.config_context(array_api_dispatch=True):
-            est = build()
-            for X, y, w in calls:
-                est.partial_fit(torch.asarray(X), torch.asarray(y), sample_weight=torch.asarray(w))
-            scores = {kind: est.score_samples(torch.asarray(query), kind=kind) for kind in SCORE_KINDS}
+        scores = _array_api_scores(build(), calls, query, torch.asarray)
         for kind, got in scores.items():
             assert isinstance(got, torch.Tensor), kind
             assert _relative(got, ref.score_samples(query, kind=kind)) <= 1e-10, kind
@@ -323,17 +328,11 @@ def test_feature_kinds_on_array_api_strict_equal_numpy():
     # The strict namespace takes no numpy boolean mask and no partial index: the
     # feature kinds must select the learned classes the portable way there too.
     xps = pytest.importorskip("array_api_strict")
-    import sklearn
 
     calls = _uneven_calls()
     query = calls[2][0]
     ref = _stream(ACILClassifier(), calls)
-    with sklearn.config_context(array_api_dispatch=True):
-        est = ACILClassifier()
-        for X, y, w in calls:
-            est.partial_fit(xps.asarray(X), xps.asarray(y), sample_weight=xps.asarray(w))
-        scores = {kind: est.score_samples(xps.asarray(query), kind=kind) for kind in SCORE_KINDS}
-    for kind, got in scores.items():
+    for kind, got in _array_api_scores(ACILClassifier(), calls, query, xps.asarray).items():
         assert _relative(np.asarray(got), ref.score_samples(query, kind=kind)) <= 1e-10, kind
 
 

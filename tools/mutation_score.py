@@ -122,6 +122,17 @@ EQUIVALENT = [
     ("sklearn_acil._state", "merged", lambda r, a: r.startswith('form = "woodbury" if solver == "woodbury" else "cholesky"')
      and a.startswith('form = "woodbury" if solver == "woodbury" else ') and "cholesky" in a.lower(),
      "merge_states only tests form == 'woodbury': any other value is the Cholesky form"),
+    ("sklearn_acil._state", "AnalyticState.initial", _replaced(
+        'form = "both" if solver == "auto" else solver',
+        'form = "both" if (solver == "auto") and False else solver',
+        'form = "XXbothXX" if solver == "auto" else solver', 'form = "BOTH" if solver == "auto" else solver',
+        'form = "both" if solver == "XXautoXX" else solver', 'form = "both" if solver == "AUTO" else solver'),
+     "_rls.initial_state stores R unless form is 'woodbury' and K unless it is 'cholesky': "
+     "'auto' or any other form starts with both, as 'both' does"),
+    ("sklearn_acil._state", "AnalyticState.with_reg", lambda r, a: r.startswith("return replace(self, components=components")
+     and _same_without("solved")(r, a),
+     "every cache entry is keyed by the reg (and gram factor) it was computed at, not by the state's own reg: "
+     "the old state's entries are the rebased state's quantities (to the rounding of the shift)"),
     ("sklearn_acil._state", "call_records", lambda r, a: r.startswith("table = np.column_stack(")
      and a.startswith("table = np.column_stack(") and a.count("dtype=np.float64") == 1
      and set(re.findall(r"dtype=([^,)]*)", a)) <= {"np.float64", "None"}

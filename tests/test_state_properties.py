@@ -71,6 +71,7 @@ def test_a_state_with_no_calls_has_no_call_record():
     component = state.components[0]
     assert component.has_precision and component.has_inverse  # "auto" starts with both, free here
     np.testing.assert_array_equal(state.class_counts, np.zeros(3))
+    assert state.learned_mask.dtype == bool and state.learned_mask.shape == (3,) and not state.learned_mask.any()
     # Feature statistics only when asked for, and then the sums over no row.
     assert state.feature_gram is None and state.feature_class_sums is None
     kept = _state.AnalyticState.initial(np.arange(3), None, np.zeros((2, 4)), reg=0.1, solver="auto", keep_features=True)

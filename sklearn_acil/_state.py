@@ -264,7 +264,7 @@ class AnalyticState:
             self.solved[key] = (
                 (gram + gram.T) / 2,
                 _scores.learned_columns(class_sums, learned),
-                counts[learned] if xp is np else _scores.learned_columns(counts[None, :], learned)[0],
+                counts[learned] if xp is np else _scores.learned_columns(counts[None, :], learned)[0, :],
             )
         return self.solved[key]
 

@@ -318,12 +318,6 @@ def test_score_samples_on_the_array_api_equals_numpy():
             assert _relative(got, ref.score_samples(query, kind=kind)) <= 1e-10, kind
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=IndexError,
-    reason="AnalyticState.feature_statistics reads the learned classes' counts with [0] on "
-    "a 2-D array, which the array API standard (array_api_strict) rejects; [0, :] is portable",
-)
 def test_feature_kinds_on_array_api_strict_equal_numpy():
     # The strict namespace takes no numpy boolean mask and no partial index: the
     # feature kinds must select the learned classes the portable way there too.

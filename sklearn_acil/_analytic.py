@@ -445,8 +445,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
             if not reset:
                 checked_params(self, self._CALL_PARAMS, "partial_fit")
             X, y, sample_weight = self._validated_call(X, y, sample_weight, reset)
-            # reg acts at solve time: a stream goes on from the state it gives.
-            previous = None if reset else self._snapshot.with_reg(self.reg)
+            previous = None if reset else self._state_to_continue()
             classes_ = grow_label_set(None if reset else previous.classes, classes, y)
             if reset:
                 # A projection is a scikit-learn transformer: fitted on a host copy.
@@ -548,6 +547,20 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
 
     def _fitted_snapshot(self):
         return fitted_attribute(self, "_snapshot", ": it has no learned state")
+
+    def _state_to_continue(self):
+        """The state a learning call goes on from: the snapshot at the current ``reg``.
+
+        ``reg`` acts at solve time, so a ``set_params(reg=...)`` between calls moves
+        the prior of the state the next call updates. Used by the in-memory calls and
+        by :mod:`sklearn_acil.distributed`.
+        """
+        return self._snapshot.with_reg(self.reg)
+
+    def _install_state(self, state):
+        """Make ``state`` the estimator's, in one assignment (a concurrent predict reads
+        the state before or after it, never a mix)."""
+        self._snapshot = state
 
     def _logits(self, X, method):
         """The snapshot read for this prediction, and the rows' logits from it."""
@@ -736,7 +749,7 @@ class AnalyticClassifier(ClassifierMixin, BaseEstimator):
         with rollback_on_error(self):
             checked_params(self, self._CALL_PARAMS, "unlearn")
             X, y, sample_weight = self._validated_call(X, y, sample_weight, reset=False)
-            previous = self._snapshot.with_reg(self.reg)
+            previous = self._state_to_continue()
             check_labels_learned(previous, np.unique(y))
             model = CallModel.for_call(self, previous.classes, previous.projection, previous.centers)
             student = student_rows(previous.projection, X)

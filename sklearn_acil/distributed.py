@@ -296,8 +296,7 @@ def _update_state(est, X, y, classes, sample_weight, reset, split_every, unlearn
     if not reset:
         # The chunks' sums are numpy: a state on another namespace cannot take them.
         _check_numpy_state(est, "dask_partial_fit" if not unlearn else "dask_unlearn")
-    # reg acts at solve time: a call goes on from the state it gives.
-    previous = None if reset else est._snapshot.with_reg(est.reg)
+    previous = None if reset else est._state_to_continue()
     if unlearn:
         check_labels_learned(previous, labels["all"])
     classes_ = grow_label_set(None if reset else previous.classes, classes, labels["all"])
@@ -337,9 +336,9 @@ def _update_state(est, X, y, classes, sample_weight, reset, split_every, unlearn
             classes_, projection, centers, est.reg, est.solver, keeps_feature_statistics(est)
         )
     if unlearn:
-        est._snapshot = remove(previous, model, sums, est.solver)
+        est._install_state(remove(previous, model, sums, est.solver))
     else:
-        est._snapshot = absorb(previous, model, sums, positions, est.solver)
+        est._install_state(absorb(previous, model, sums, positions, est.solver))
 
 
 # --- the Dask side: chunk tasks and their tree reduction ---------------------------

@@ -97,6 +97,11 @@ EQUIVALENT = [
     ("sklearn_acil._rls", "predictive_variance",
      _replaced("solve_triangular(factor, rows.T, xp, lower=False,", "solve_triangular(factor, rows.T, xp, lower=None,"),
      "off numpy, _array_api.solve_triangular uses lower only as `not lower`: None and False give the same solve"),
+    ("sklearn_acil._rls", "woodbury_update",
+     _replaced("solve = _lower_solver(factor, xp, compute_dtype)", "solve = _lower_solver(factor, xp, )"),
+     "without compute_dtype the float64 factor is applied to the float32 right-hand sides, which numpy and "
+     "torch promote to float64: the float32 path runs this product slower and more exactly; speed only "
+     "(its error bound is tested whichever precision the product runs at)"),
     ("sklearn_acil._rls", "shift_precision", _replaced("add_to_diagonal(precision + 0.0,", "add_to_diagonal(precision - 0.0,"),
      "the + 0.0 only makes the copy that add_to_diagonal writes into; - 0.0 makes the same copy "
      "(it may keep a -0.0 where + 0.0 gives +0.0, which compare equal and sum alike)"),

@@ -6,6 +6,8 @@ public module of the packages is listed, so a new name or module cannot be left
 out of the reference.
 """
 
+import importlib
+
 #: (module, section title, one-line description), in the reference's order.
 PUBLIC_MODULES = (
     ("sklearn_acil", "Classifiers, alignment and pipelines", "The analytic estimators and their helpers."),
@@ -29,8 +31,6 @@ PUBLIC_MODULES = (
 
 def public_names(module_name):
     """The sorted ``__all__`` of a module."""
-    import importlib
-
     return sorted(importlib.import_module(module_name).__all__)
 
 
@@ -46,20 +46,20 @@ def api_reference():
         "``partial_fit``, ``predict``, ``get_params`` / ``set_params``, ``clone``.",
         "",
     ]
+    documented = {}  # id of an object -> the module whose section has its page
     for module, title, text in PUBLIC_MODULES:
-        lines += [
-            title,
-            "-" * len(title),
-            "",
-            f".. currentmodule:: {module}",
-            "",
-            f"``{module}``: {text}",
-            "",
-            ".. autosummary::",
-            "   :toctree: generated/",
-            "   :template: autosummary/public.rst",
-            "",
-        ]
-        lines += [f"   {name}" for name in public_names(module)]
-        lines.append("")
+        names = public_names(module)
+        objects = {name: getattr(importlib.import_module(module), name) for name in names}
+        new = [name for name in names if id(objects[name]) not in documented]
+        again = [name for name in names if id(objects[name]) in documented]
+        lines += [title, "-" * len(title), "", f".. currentmodule:: {module}", "", f"``{module}``: {text}", ""]
+        if new:
+            lines += [".. autosummary::", "   :toctree: generated/", "   :template: autosummary/public.rst", ""]
+            lines += [f"   {name}" for name in new] + [""]
+        if again:
+            # One page an object: a second page of the same class is a duplicate description.
+            homes = sorted({documented[id(objects[name])] for name in again})
+            lines += [f"Also exported by ``{'``, ``'.join(homes)}``, whose section has their pages:", ""]
+            lines += [".. autosummary::", ""] + [f"   {name}" for name in again] + [""]
+        documented.update({id(objects[name]): module for name in new})
     return "\n".join(lines)

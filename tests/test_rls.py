@@ -179,6 +179,16 @@ def test_a_triangle_state_pickles_once_and_continues_identically():
         assert np.array_equal(getattr(after, name), getattr(after_copy, name))
 
 
+@pytest.mark.parametrize("writeable", [True, False])
+def test_the_full_matrix_of_a_triangle_is_a_new_array_frozen_as_the_triangle(writeable):
+    lower = np.tril(_ridge_precision(_unit_rows(5, 12)))
+    lower.setflags(write=writeable)
+    state = _rls.RLSState(None, None, np.zeros((5, 2)), precision_lower=lower)
+    full = state.precision
+    assert np.array_equal(full, np.tril(lower) + np.tril(lower, -1).T)
+    assert full.flags.writeable == writeable and not np.shares_memory(full, lower)
+
+
 def test_a_state_pickled_before_the_triangle_layout_loads():
     full = np.linalg.inv(0.1 * np.eye(3) + np.ones((3, 3)))
     old = _rls.RLSState.__new__(_rls.RLSState)

@@ -125,3 +125,16 @@ def test_one_solve_of_w_off_numpy(convert, stored, reg_to):
     variance = to_numpy(_rls.predictive_variance(to_xp(queries), *solver))
     closed_form = np.einsum("ij,ji->i", queries, np.linalg.solve(shifted, queries.T))
     np.testing.assert_allclose(variance, closed_form, rtol=1e-9)
+
+
+@pytest.mark.parametrize("eta", [1.0, 2.0])
+def test_gram_update_off_numpy_adds_eta_times_the_gram(convert, eta):
+    to_xp, to_numpy = convert
+    precision, _, cross, _ = _problem(6)
+    rows = np.random.default_rng(7).normal(size=(5, 9))
+    targets = np.random.default_rng(8).random((5, 4))
+    state = _rls.RLSState(to_xp(precision), None, to_xp(cross))
+    updated = _rls.gram_update(state, to_xp(rows), to_xp(targets), eta)
+    assert namespace(updated.precision) is namespace(state.cross)
+    np.testing.assert_allclose(to_numpy(updated.precision), precision + eta * rows.T @ rows, rtol=1e-12)
+    np.testing.assert_allclose(to_numpy(updated.cross), cross + rows.T @ targets, rtol=1e-12)

@@ -97,7 +97,8 @@ def test_lower_solver_never_inverts_a_singular_factor():
 
 
 @pytest.mark.parametrize("form", ["cholesky", "woodbury"])
-@pytest.mark.parametrize("eta", [1.0, 0.85])
+# eta = 2: a round number, so that a shortcut for eta = 1 taken for 2 would show.
+@pytest.mark.parametrize("eta", [1.0, 0.85, 2.0])
 @pytest.mark.parametrize("compute_dtype", ["float64", "float32"])
 def test_gram_update_adds_eta_times_the_gram_on_both_sides(side, form, eta, compute_dtype):
     state, precision = _state(form)

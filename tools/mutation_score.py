@@ -102,6 +102,17 @@ EQUIVALENT = [
      "without compute_dtype the float64 factor is applied to the float32 right-hand sides, which numpy and "
      "torch promote to float64: the float32 path runs this product slower and more exactly; speed only "
      "(its error bound is tested whichever precision the product runs at)"),
+    ("sklearn_acil._rls", "gram_update", _replaced("updated = gram(X, compute_dtype)", "updated = gram(X, )"),
+     "without compute_dtype the multi-thread branch's Gram product runs in float64 when float32 is asked: "
+     "slower and more exact; speed only (the float32 error bound is tested whichever precision it runs at)"),
+    # The caller passes the solver made for (self.reg, reg): the regs then only choose the
+    # carried-W shortcut, and without the solver solve_weights makes that same one again.
+    ("sklearn_acil._state", "AnalyticState.weights",
+     _replaced("_rls.solve_weights(s, self.reg, reg, solver)", "_rls.solve_weights(s, None, reg, solver)",
+               "_rls.solve_weights(s, self.reg, None, solver)", "_rls.solve_weights(s, self.reg, reg, None)",
+               "_rls.solve_weights(s, self.reg, reg, )"),
+     "the solver given is weights_solver(s, self.reg, reg): with regs that differ, a carried W is not "
+     "returned but solved, equal to rounding; without it the same solver is made again (speed only)"),
     ("sklearn_acil._rls", "shift_precision", _replaced("add_to_diagonal(precision + 0.0,", "add_to_diagonal(precision - 0.0,"),
      "the + 0.0 only makes the copy that add_to_diagonal writes into; - 0.0 makes the same copy "
      "(it may keep a -0.0 where + 0.0 gives +0.0, which compare equal and sum alike)"),

@@ -42,9 +42,8 @@ SMALL_SYMMETRIC_FLOPS = 2e9
 # update at d = 384, B = 2048 went from 0.63 to 0.85 of the 2-thread GEMM bound.
 # Everything smaller stays on one thread even then: a call's small operations
 # alternate between numpy's and scipy's OpenBLAS (each wheel ships its own), and with
-# both on 2 threads their idle workers spin on the cores the other needs (a 32-row
-# call at d = 384 took 15.4 ms instead of 1.37 ms with these limits, alone on the
-# machine: `python -m tools.blas_threads_speed`).
+# both on 2 threads their idle workers spin on the cores the other needs
+# (`python -m tools.blas_threads_speed`; figures on the docs' speed page).
 IDLE_SMALL_SYMMETRIC_FLOPS = 3e8
 
 _blas_libraries = None
@@ -85,10 +84,9 @@ def blas_threads(flops, symmetric=False, xp=np):
     worse, or below ``IDLE_SMALL_SYMMETRIC_FLOPS`` for those when the machine has
     an idle core (:func:`machine_has_idle_core`). Multi-threaded OpenBLAS on small
     matrices spends its time synchronizing its threads, and on a busy machine
-    waiting for a core (a 384 x 384 Cholesky
-    solve has been seen to take 1.4 s on 2 threads against 11 ms on one). Larger
+    waiting for a core (figures on the documentation's speed page). Larger
     work keeps the libraries' own thread count. The BLAS libraries are found once
-    with ``threadpoolctl`` (a scan of the loaded libraries, about 1 ms); the
+    with ``threadpoolctl`` (a scan of the loaded libraries); the
     context then only sets those that run more than one thread and restores them
     (about 2 us when all run one already, against 17 us for a ``threadpoolctl``
     limit). Arrays of another namespace (``xp``: torch...) keep their library's

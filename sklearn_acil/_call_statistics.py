@@ -295,9 +295,8 @@ def feature_sums(student, y_indices, sample_weight, n_classes):
 
 
 # Up to this many flops (2 B d C) a block's one-hot targets are dense: scipy's
-# sparse product costs about 0.15 ms whatever its size, the dense X^T Y as much at
-# 2 B d C = 5e6 (measured at d = 384, C = 100: B = 32, 0.10 against 0.16 ms;
-# B = 64, even; B = 256, 0.55 against 0.18 ms).
+# sparse product has a fixed cost whatever its size, which the dense X^T Y reaches
+# at about 2 B d C = 5e6 (measured: the docs' speed page).
 DENSE_ONEHOT_FLOPS = 5e6
 
 

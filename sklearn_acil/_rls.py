@@ -306,8 +306,8 @@ def gram_update(state, X, Y, eta, compute_dtype="float64", cross_dtype=None):
                 updated = _plus_gram_of_rows(previous, in_compute_dtype(X, compute_dtype), eta)
             else:
                 # On several threads numpy's own X^T X (syrk, then its mirror, a
-                # small part of this much work) runs faster than scipy's syrk:
-                # 5.1 ms against 7.0 ms at d = 384, B = 2048 on 2 threads.
+                # small part of this much work) runs faster than scipy's syrk
+                # (measured: the docs' speed page).
                 updated = gram(X, compute_dtype)
                 if eta != 1.0:
                     updated *= eta
@@ -429,8 +429,8 @@ def _mirror_lower(matrix, block=32):
 
     By blocks of ``block`` rows: each block of the lower triangle is copied,
     transposed, onto its mirror image, so that the copy reads and writes memory
-    in runs (0.05 to 0.15 ms at d = 384 here, about what ``np.triu`` alone costs;
-    fancy-indexed copies of the triangle took 0.27 ms).
+    in runs, about as fast as ``np.triu`` alone and faster than a fancy-indexed
+    copy of the triangle.
     """
     size = matrix.shape[0]
     for start in range(0, size, block):
@@ -450,8 +450,8 @@ def _strict_upper(size):
 
 
 # Up to this many rows a call's triangular solves multiply by the factor's explicit
-# inverse. Measured at d = 384, one thread: B = 32, 12 + 4 us against 65 us for
-# scipy's solve_triangular; B = 256, 1.36 ms against 1.41 ms; B = 2048, slower.
+# inverse, which is faster than scipy's solve_triangular up to about this size
+# (measured: the docs' speed page).
 EXPLICIT_FACTOR_INVERSE_ROWS = 256
 
 

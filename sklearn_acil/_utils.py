@@ -27,7 +27,7 @@ def all_or_nothing():
     attribute ``_rebinds_state = True``, the analytic classifiers; or
     ``save(obj, rebinds=True)``) that it never changes an object it holds, only
     rebinds its attributes to new ones: its deep copy (a d x d matrix per
-    component, about 10% of a small-batch call at d = 384) would restore nothing
+    component, a sizeable part of a small-batch call) would restore nothing
     the dict does not.
     """
     saved = []
@@ -127,7 +127,7 @@ def grow_label_set(known, declared, y):
     known set (or is None) and every label of ``y`` is known, of the same kind
     (numbers with numbers, strings with strings), the known set is returned as it
     is, without :func:`~sklearn.utils.multiclass.unique_labels`' type checks of
-    all three arrays (about 0.4 ms a call).
+    all three arrays (a fixed cost on every call).
     """
     if known is not None and _only_known_labels(known, declared, y):
         return known
@@ -179,7 +179,7 @@ def check_call_targets(y):
 
     A 1-D array of integers, booleans or strings is always a binary or multiclass
     target, which the check accepts: it is passed without the check's passes over
-    the rows (about 0.15 ms a call). Floats and objects get the full check.
+    the rows. Floats and objects get the full check.
     """
     y = np.asarray(y)
     if y.ndim == 1 and y.dtype.kind in "biuU":

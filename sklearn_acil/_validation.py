@@ -18,7 +18,7 @@ def fast_validate_data(estimator, X, y="no_validation", *, reset, dtype):
     A streaming call is a small numpy array, and most of
     :func:`~sklearn.utils.validation.check_array`'s cost on it is the dataframe
     detection and, for ``y``, :func:`~sklearn.utils.validation.column_or_1d`
-    (about 0.2 ms of a 32-row call, 0.1 ms of a one-row prediction). When the
+    (measured on the speed page, "Where the core's thresholds come from"). When the
     input is one whose checked form is known to be the input itself, those checks
     are done here directly, and scikit-learn's own ``_check_n_features`` sets or
     checks ``n_features_in_`` (with its error); its feature-names check runs only

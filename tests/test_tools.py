@@ -20,7 +20,7 @@ TOOLS = {
 
 
 def test_every_tool_is_listed():
-    scripts = {path.stem for path in (ROOT / "tools").glob("*.py")} - {"__init__", "_stream", "mutation_score"}
+    scripts = {path.stem for path in (ROOT / "tools").glob("*.py")} - {"__init__", "_stream", "mutation_run", "mutation_score"}
     assert scripts == set(TOOLS)
     readme = (ROOT / "tools" / "README.md").read_text(encoding="utf-8")
     assert all(f"`{name}.py`" in readme and f"python -m tools.{name}" in readme for name in TOOLS)

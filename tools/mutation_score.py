@@ -4,23 +4,23 @@ Run from the project root after ``mutmut run`` (see CONTRIBUTING.md, "Mutation t
 
     python tools/mutation_score.py            # table + every survivor
     python tools/mutation_score.py --quiet    # table only
+    python tools/mutation_score.py "sklearn_acil._rls.*"   # those mutants only
 
 An *equivalent* mutant changes the code but not what it computes, so no test can kill
 it. Each rule below recognizes one such family from the mutant's diff and says why it
 is equivalent; a survivor that no rule explains is listed and counts against the kill
 rate. Kill rate = (killed + timeout) / (mutants - equivalent). The rules are narrow on
 purpose (module, function and the exact change): a new survivor is a missing test until
-someone shows otherwise. Reads mutmut 3's result files through its own functions.
+someone shows otherwise. A mutant a rule matches counts as equivalent whether it
+survived or was not run (``tools/mutation_run.py`` leaves those out); one a test killed
+counts as killed. Reads mutmut 3's result files through its own functions.
 """
 
 import argparse
+import fnmatch
 import re
 import sys
 from collections import Counter, defaultdict
-
-from mutmut.__main__ import SourceFileMutationData, status_by_exit_code, walk_mutatable_files
-from mutmut.configuration import config
-from mutmut.mutation.diff_apply import get_diff_for_mutant
 
 
 def _strip_keyword(line, keyword):
@@ -272,25 +272,35 @@ def equivalence_reason(mutant_name, diff):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("patterns", nargs="*", default=["*"],
+                        help="mutant name patterns, as for mutmut run (default: every mutant)")
     parser.add_argument("--quiet", action="store_true", help="print the table only")
     args = parser.parse_args(argv)
+    # Imported here: the rules above are plain Python, testable without mutmut.
+    from mutmut.__main__ import SourceFileMutationData, status_by_exit_code, walk_mutatable_files
+    from mutmut.configuration import config
+    from mutmut.mutation.diff_apply import get_diff_for_mutant
 
     config()
     counts = defaultdict(Counter)
     equivalents, survivors = [], []
+    not_run = 0
     for path in walk_mutatable_files():
         data = SourceFileMutationData(path=path)
         data.load()
         module = str(path).removesuffix(".py").replace("/", ".")
         for name, exit_code in sorted(data.exit_code_by_key.items()):
+            if not any(fnmatch.fnmatch(name, pattern) for pattern in args.patterns):
+                continue
             status = status_by_exit_code[exit_code]
-            if status in ("survived", "no tests"):
+            if status in ("survived", "no tests", "not checked"):
                 diff = get_diff_for_mutant(name, path=path)
                 reason = equivalence_reason(name, diff)
                 if reason:
+                    not_run += status == "not checked"
                     status = "equivalent"
                     equivalents.append((name, reason, diff))
-                else:
+                elif status != "not checked":
                     survivors.append((name, diff))
             counts[module][status] += 1
 
@@ -301,6 +311,8 @@ def main(argv=None):
         total.update(counts[module])
         print(_row(module, counts[module]))
     print(_row("all", total))
+    if not_run:
+        print(f"({not_run} of the equivalent mutants were not run: tools/mutation_run.py leaves out what a rule matches)")
     if not args.quiet:
         print(f"\nEquivalent mutants ({len(equivalents)}):")
         for name, reason, _ in equivalents:

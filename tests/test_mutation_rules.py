@@ -29,6 +29,9 @@ def _diff(removed, added):
          "linalg.solve(a, b, check_finite=False)", "linalg.solve(a, b, check_finite=True)"),
         ("sklearn_acil._state.xǁAnalyticStateǁweights__mutmut_1",
          "n = precision.shape[0]", "n = precision.shape[1]"),
+        ("sklearn_acil._rls.x_weights_solver__mutmut_21",
+         "precision = state.precision_lower if xp is np else state.precision",
+         "precision = state.precision_lower if xp is not np else state.precision"),
     ],
 )
 def test_rules_take_the_mutants_they_name(name, removed, added):
@@ -50,6 +53,10 @@ def test_rules_take_the_mutants_they_name(name, removed, added):
         # check_finite dropped together with another change
         ("sklearn_acil._rls.x_f__mutmut_2",
          "linalg.solve(a, b, check_finite=False)", "linalg.solve(b, a, check_finite=True)"),
+        # weights_solver's branch on the stored form swapped another way than the rule names
+        ("sklearn_acil._rls.x_weights_solver__mutmut_8",
+         "precision = state.precision_lower if xp is np else state.precision",
+         "precision = state.precision if xp is np else state.precision_lower"),
         # shape of a rectangular array
         ("sklearn_acil._rls.x_f__mutmut_3", "n = rows.shape[0]", "n = rows.shape[1]"),
         # the capacitance factor's rule names _lower_solver only

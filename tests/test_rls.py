@@ -339,6 +339,32 @@ def test_one_solve_of_w_at_the_state_reg_or_another(stored, reg_to):
     assert _relative(variance, np.einsum("ij,ji->i", rows[:5], np.linalg.solve(shifted, rows[:5].T))) < 1e-10
 
 
+def test_cross_product_is_float64_by_default_and_for_sparse_targets():
+    from scipy import sparse
+
+    rng = np.random.default_rng(6)
+    rows, targets = rng.normal(size=(40, 7)), rng.random((40, 3))
+    assert np.array_equal(_rls.cross_product(rows, targets), rows.T @ targets)
+    one_hot = sparse.csr_array((np.ones(40), (np.arange(40), rng.integers(0, 3, size=40))), shape=(40, 3))
+    # Sparse one-hot targets sum rows: float64 whatever the compute dtype asked.
+    exact = rows.T @ one_hot.toarray()
+    for compute_dtype in ("float64", "float32"):
+        product = np.asarray(_rls.cross_product(rows, one_hot, compute_dtype))
+        assert product.dtype == np.float64
+        np.testing.assert_allclose(product, exact, rtol=1e-14, atol=1e-14)
+
+
+@pytest.mark.parametrize("stored", ["precision", "inverse"])
+def test_the_weights_solver_shifts_nothing_by_default(stored):
+    rows = _unit_rows(16, 20)
+    cross = rows.T @ np.random.default_rng(5).random((20, 3))
+    precision = _ridge_precision(rows)
+    state = (_rls.RLSState(precision, None, cross) if stored == "precision"
+             else _rls.RLSState(None, np.linalg.inv(precision), cross))
+    solver = _rls.weights_solver(state)
+    assert _relative(_rls.solve_weights(state, 0.0, 0.0, solver), np.linalg.solve(precision, cross)) < 1e-10
+
+
 def test_a_carried_w_is_the_solve_at_the_state_reg_only():
     rows = _unit_rows(15, 30)
     cross = rows.T @ np.random.default_rng(4).random((30, 3))

@@ -138,3 +138,22 @@ def test_gram_update_off_numpy_adds_eta_times_the_gram(convert, eta):
     assert namespace(updated.precision) is namespace(state.cross)
     np.testing.assert_allclose(to_numpy(updated.precision), precision + eta * rows.T @ rows, rtol=1e-12)
     np.testing.assert_allclose(to_numpy(updated.cross), cross + rows.T @ targets, rtol=1e-12)
+
+
+def test_cross_product_off_numpy_in_float32_is_float64_in_the_namespace(convert):
+    to_xp, to_numpy = convert
+    rows = np.random.default_rng(9).normal(size=(6, 5))
+    targets = np.random.default_rng(10).random((6, 3))
+    product = _rls.cross_product(to_xp(rows), to_xp(targets), "float32")
+    xp = namespace(product)
+    assert xp is namespace(to_xp(rows)) and product.dtype == xp.float64
+    float32 = rows.astype(np.float32).T @ targets.astype(np.float32)
+    np.testing.assert_allclose(to_numpy(product), float32, rtol=1e-6)
+
+
+def test_the_initial_state_is_float64_in_the_namespace(convert):
+    to_xp, _ = convert
+    xp = namespace(to_xp(np.zeros(1)))
+    for form in ("cholesky", "woodbury", "both"):
+        state = _rls.initial_state(4, 3, 0.5, form, xp)
+        assert all(array.dtype == xp.float64 for array in state.arrays()), form

@@ -54,6 +54,23 @@ def test_snapshot_arrays_are_read_only_copies_of_their_inputs():
     assert state.learned_mask.tolist() == [True, False, True] and np.all(state.class_mass == 1.0)
 
 
+def test_a_snapshot_freezes_the_mirrors_its_components_already_made():
+    # Triangles only, as the numpy updates leave them; the full matrices mirrored
+    # before the snapshot is made must be frozen with the rest.
+    lower = np.tril(np.arange(16.0).reshape(4, 4)) + 10 * np.eye(4)
+    component = _rls.RLSState(None, None, np.zeros((4, 3)), precision_lower=lower, inverse_lower=lower.copy())
+    mirrors = component.precision, component.inverse
+    assert all(mirror.flags.writeable for mirror in mirrors)
+    state = _state.AnalyticState(
+        np.arange(3), np.ones(3, dtype=bool), [component], np.ones((1, 3)), None, np.zeros((1, 4)),
+        n_calls=1, reg=0.1, call_records=(),
+    )
+    assert isinstance(state.components, tuple)
+    assert state.components[0] is component
+    assert not any(mirror.flags.writeable for mirror in mirrors)
+    assert all(not a.flags.writeable for a in component.arrays())
+
+
 def test_a_fitted_snapshot_is_frozen():
     X, y = _stream(0)
     est = AnalyticClassifier(gmm_scaling=True).fit(X, y)

@@ -16,6 +16,7 @@ TOOLS = {
     "array_api_speed": "torch",
     "aligners_array_api_speed": "torch",
     "streaming_baselines_speed": None,
+    "recognizer_capacity": None,
 }
 
 

@@ -133,6 +133,35 @@ EQUIVALENT = [
      "the work size given to blas_threads only chooses the BLAS thread count: speed only"),
     ("sklearn_acil._rls", "_solve_threads", lambda r, a: True,
      "the thread context of solving W: the work size and kind only choose the BLAS thread count: speed only"),
+    ("sklearn_acil._rls", "cross_product",
+     _replaced('if compute_dtype == "float64" or sparse.issparse(Y):',
+               'if compute_dtype == "XXfloat64XX" or sparse.issparse(Y):',
+               'if compute_dtype == "FLOAT64" or sparse.issparse(Y):'),
+     "a float64 product sent down the compute-dtype branch: in_compute_dtype returns float64 operands "
+     "as they are and _as_float64 the float64 product as it is, so the same X^T Y (speed only)"),
+    ("sklearn_acil._rls", "cross_product",
+     lambda r, a: any(_replaced(f"in_compute_dtype({operand}, compute_dtype, xp)",
+                                f"in_compute_dtype({operand}, None, xp)")(r, a) for operand in "XY"),
+     "this branch runs for compute_dtype 'float32' only, and in_compute_dtype makes a float32 copy of "
+     "anything but 'float64': None gives the same copy"),
+    ("sklearn_acil._rls", "solve_weights",
+     _replaced("weights_solver(state, reg_from, reg_to) if solver is None else solver",
+               "weights_solver(state, reg_from, reg_to) if (solver is None) or True else solver"),
+     "the solver a caller passes is weights_solver(state, reg_from, reg_to): making it again gives the "
+     "same one (speed only)"),
+    ("sklearn_acil._rls", "weights_solver",
+     _replaced("precision = state.precision_lower if xp is np else state.precision",
+               "precision = state.precision_lower if (xp is np) and False else state.precision",
+               "precision = state.precision_lower if (xp is np) or True else state.precision",
+               "precision = state.precision_lower if xp is not np else state.precision"),
+     "R's lower triangle and the full R mirrored from it factor alike: dpotrf reads the lower triangle "
+     "(as the transpose's upper one), numpy's and torch's cholesky read the lower one; the branch only "
+     "spares mirroring a d x d copy (speed and memory only)"),
+    ("sklearn_acil._rls", "weights_solver",
+     _replaced("if state.has_inverse and (reg_from == reg_to or not state.has_precision):",
+               "if state.has_inverse and (reg_from != reg_to or not state.has_precision):"),
+     "with both R and K stored, W of R + (reg_to - reg_from) I comes from K (shifted by one solve) or from "
+     "the Cholesky factor of the shifted R: the same W to rounding; which one is a speed choice"),
     ("sklearn_acil._rls", "solve_weights|weights_solver",
      lambda r, a: r.startswith("with _solve_threads(") and a.startswith("with _solve_threads("),
      "which work size solve_weights' thread context is given only chooses the BLAS thread count: speed only"),

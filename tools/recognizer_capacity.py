@@ -6,7 +6,8 @@ tables`` given, sets ``relative_reg`` after the stream (it acts when W is solved
 so one stream serves every value), and prints, per configuration, the accuracy
 after the last task on each test session, their mean, the mean without the first
 session (what a rule that chose on the first session would report), and the
-pickled size. kNN retrieval (cosine, k = 1 and 10, on the rows as given) is
+pickled size after a prediction at the default ``relative_reg`` (MB of 2^20 bytes, as
+Table IV's ``state_mb``). kNN retrieval (cosine, k = 1 and 10, on the rows as given) is
 printed on the same sessions. One BLAS thread::
 
     python -m tools.recognizer_capacity --data digits
@@ -71,7 +72,9 @@ def main(argv=None):
         start = time.perf_counter()
         _stream(recognizer, X, y, train, bunch.task_classes, classes)
         seconds = time.perf_counter() - start
-        megabytes = len(pickle.dumps(recognizer)) / 1e6
+        # Measured as Table IV measures it: pickled after a prediction, W solved and kept.
+        recognizer.predict(X[queries[0]][:1])
+        megabytes = len(pickle.dumps(recognizer, protocol=5)) / 2**20
         for relative_reg in args.relative_reg:
             recognizer.set_params(hashedsubclassclassifier__relative_reg=relative_reg)
             print(_row(f"{codes}x{tables} reg {relative_reg:g}", accuracies(recognizer),

@@ -24,8 +24,10 @@ import numpy as np
 from scipy import sparse
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
 from sklearn.utils.metaestimators import available_if
-from sklearn.utils.multiclass import check_classification_targets, unique_labels
+from sklearn.utils.multiclass import unique_labels
 from sklearn.utils.validation import check_is_fitted, column_or_1d, validate_data
+
+from sklearn_acil._utils import check_call_targets
 
 
 def grow_rows(array, position, n_rows):
@@ -140,7 +142,8 @@ class StreamingClassifier(ClassifierMixin, BaseEstimator):
     def _partial_fit(self, X, y, classes):
         first_call = not hasattr(self, "classes_")
         X, y = validate_data(self, X, y, reset=first_call, dtype=self._dtypes)
-        check_classification_targets(y)
+        # A small call of many places would draw sklearn's "regression target?" hint.
+        check_call_targets(y)
         old_classes = self.classes_ if not first_call else np.array([], dtype=y.dtype)
         parts = [y] if first_call else [old_classes, y]
         if classes is not None:

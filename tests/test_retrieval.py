@@ -244,3 +244,19 @@ def test_neural_baselines_are_imported_on_first_use():
 def test_docstring_examples_run():
     result = doctest.testmod(baselines.retrieval, optionflags=doctest.ELLIPSIS)
     assert result.failed == 0 and result.attempted > 0
+
+
+@pytest.mark.parametrize("name", ["KNNRetrieval", "NearestClassMean", "StreamingLDA", "RanPAC"])
+def test_a_small_call_of_many_places_draws_no_regression_hint(name):
+    # 30 rows of 30 places: sklearn's target check would hint at a regression target.
+    import warnings
+
+    import baselines
+
+    rng = np.random.default_rng(0)
+    X, y = rng.normal(size=(30, 8)), np.arange(30)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        getattr(baselines, name)().partial_fit(X, y, classes=np.arange(40)).partial_fit(X[:5], y[:5])
+    with pytest.raises(ValueError, match="Unknown label type"):
+        getattr(baselines, name)().partial_fit(X[:3], np.array([0.5, 1.5, 2.25]))

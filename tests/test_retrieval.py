@@ -4,6 +4,7 @@ import doctest
 import pickle
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -249,10 +250,6 @@ def test_docstring_examples_run():
 @pytest.mark.parametrize("name", ["KNNRetrieval", "NearestClassMean", "StreamingLDA", "RanPAC"])
 def test_a_small_call_of_many_places_draws_no_regression_hint(name):
     # 30 rows of 30 places: sklearn's target check would hint at a regression target.
-    import warnings
-
-    import baselines
-
     rng = np.random.default_rng(0)
     X, y = rng.normal(size=(30, 8)), np.arange(30)
     with warnings.catch_warnings():

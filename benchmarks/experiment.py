@@ -7,6 +7,7 @@ tasks, a failure in one method logged and recorded without stopping the others.
 sessions and seeds are made once, by `results_table.from_method_results`.
 """
 
+import dataclasses
 import functools
 import logging
 import traceback
@@ -73,6 +74,12 @@ def _run_one(method, rows, seed, stream, quick, projection_dim, n_threads, queue
     if report is None and queue is not None:
         report = functools.partial(queue.put, 1)
     try:
+        selection = None
+        if method.select is not None:
+            with limited_threads(n_threads):
+                selection = method.select(stream, context)
+            if selection is not None:
+                context = dataclasses.replace(context, selected=dict(selection.best_params))
         # Build first: a torch learner imports torch, which the thread limit then covers.
         estimator = method.build(context)
         with limited_threads(n_threads):
@@ -83,7 +90,7 @@ def _run_one(method, rows, seed, stream, quick, projection_dim, n_threads, queue
 
             tracker = place.StateTracker(estimator, stream, report)
             records = run_protocol(estimator, stream, predictors=predictors, final_only=final_only, progress=tracker)
-            place.evaluate_run(estimator, method, rows, stream, records, tracker.sizes)
+            place.evaluate_run(estimator, method, rows, stream, records, tracker.sizes, selection)
     except Exception as exc:  # one broken method must not lose the others' results
         return "failed", f"{type(exc).__name__}: {exc}", traceback.format_exc()
     return "ok", records

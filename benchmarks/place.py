@@ -16,10 +16,18 @@ last task, without alignment and with each test session aligned
   nearest frame (1 - cosine distance). ``k`` only changes the vote of
   ``predict``, so its rows share their candidates and differ in class accuracy.
 
+The first test session is the table's validation session (`validation_session`):
+a method whose hyper-parameters are chosen on a test session (the analytic place
+recognizer, `registry.Method.select`) reads that one, and Table IV reports the
+other sessions (`reported_sessions`) for every method, so that no reported number
+comes from a session a rule has read. With a single test session there is no
+validation session: the rules keep their defaults and that session is reported.
+
 The candidates and confidences are kept (``table4_candidates.npz``), and every
 number of the table is computed from them by `sklearn_acil.metrics`. Queries of
-all test sessions are pooled (the VPR convention: one threshold for a whole
-deployment); the class accuracy column is Table III's (mean over sessions).
+the reported sessions are pooled (the VPR convention: one threshold for a whole
+deployment); the class accuracy column is the mean over the reported sessions
+(Table III's mean leaves none out, so the two differ).
 
 The same runs record the pickled size of their fitted learner after each task
 (`state_bytes`), which gives memory against stream length.
@@ -38,6 +46,8 @@ from .registry import PLACE_TEST_TIME_MODES, PROPOSED_ROW, REFERENCE_ROW, VARIAN
 
 __all__ = [
     "RADIUS",
+    "reported_sessions",
+    "validation_session",
     "RECALL_N",
     "StateTracker",
     "evaluate",
@@ -47,6 +57,7 @@ __all__ = [
     "memory_table",
     "memory_crossings",
     "save_candidates",
+    "selection_table",
     "write_place_reports",
 ]
 
@@ -106,6 +117,17 @@ class StateTracker:
         self.sizes.append((int(self.frames[len(self.sizes)]), state_bytes(self.estimator)))
         if self.report is not None:
             self.report()
+
+
+def validation_session(stream):
+    """The test session Table IV's hyper-parameter rules may read: the first, or None with fewer than two."""
+    return stream.sessions[0] if len(stream.sessions) > 1 else None
+
+
+def reported_sessions(stream):
+    """The test sessions Table IV reports, in stream order: all but the validation session."""
+    validation = validation_session(stream)
+    return [session for session in stream.sessions if session != validation]
 
 
 def _query_view(estimator, method, row):
@@ -171,14 +193,14 @@ def evaluate(estimator, method, row, mode, stream, n=max(RECALL_N)):
         ``kind`` ("classifier" or "retrieval"), ``candidates`` (n_queries, k) int
         indices into ``lookup_labels`` / ``lookup_positions``, ``confidence``
         (n_queries,), ``query_time_s`` (alignment, features and scoring of every
-        session), queries of the sessions in stream order.
+        session), queries of the reported sessions in stream order.
     """
     view = _query_view(estimator, method, row)
     aligner, rest = view[0], view[1:]
     final = rest[-1]
     retrieval = hasattr(final, "kneighbors")
     candidates, confidence, elapsed = [], [], 0.0
-    for session in stream.sessions:
+    for session in reported_sessions(stream):
         X = stream.tests[session][0]
         started = time.perf_counter()
         X_in = X if mode == "none" else session_aligned(aligner, mode, X)
@@ -205,23 +227,33 @@ def evaluate(estimator, method, row, mode, stream, n=max(RECALL_N)):
     }
 
 
-def evaluate_run(estimator, method, rows, stream, records, sizes):
-    """Attach the Table IV evaluations and the state sizes to a run's records (in place)."""
+def evaluate_run(estimator, method, rows, stream, records, sizes, selection=None):
+    """Attach the Table IV evaluations, the state sizes and the run's validation selection
+    (`registry.Method.select`, or None) to a run's records (in place)."""
     memory = state_bytes(estimator)
+    chosen = None
+    if selection is not None:
+        chosen = {"session": selection.session, "best_params": dict(selection.best_params),
+                  "results": {key: np.asarray(value) for key, value in selection.results.items()}}
     for row in rows:
         for mode in PLACE_TEST_TIME_MODES:
             record = records[row, mode]
-            record.place = evaluate(estimator, method, row, mode, stream) | {"state_bytes": memory}
+            record.place = evaluate(estimator, method, row, mode, stream) | {"state_bytes": memory, "selection": chosen}
             record.state_bytes = list(sizes)
 
 
 def _queries(stream):
-    """Pooled queries of every test session: ``(labels, positions or None, session index)``."""
-    labels = np.concatenate([stream.tests[s][1] for s in stream.sessions])
-    sessions = np.concatenate([np.full(stream.tests[s][1].size, i) for i, s in enumerate(stream.sessions)])
+    """Pooled queries of the reported sessions: ``(labels, positions or None, session index)``.
+
+    The session index counts in ``stream.sessions`` (the validation session, when
+    there is one, is index 0 and has no query here).
+    """
+    reported = reported_sessions(stream)
+    labels = np.concatenate([stream.tests[s][1] for s in reported])
+    sessions = np.concatenate([np.full(stream.tests[s][1].size, stream.sessions.index(s)) for s in reported])
     positions = None
     if stream.has_positions:
-        positions = np.concatenate([stream.test_positions[s] for s in stream.sessions])
+        positions = np.concatenate([stream.test_positions[s] for s in reported])
     return labels, positions, sessions
 
 
@@ -298,6 +330,11 @@ def _column_order(geographic):
     return columns + ["auprc", "recall_at_100p", "state_mb", "query_s_per_1000"]
 
 
+def _reported_index(record, stream):
+    """Where the reported sessions are in a record's per-session accuracies."""
+    return [list(record.sessions).index(session) for session in reported_sessions(stream)]
+
+
 def place_table(method_results, stream):
     """Table IV: one line per row and test-time mode, means over seeds (percent where a share).
 
@@ -310,7 +347,8 @@ def place_table(method_results, stream):
     records = []
     for result in _place_results(method_results):
         per_seed = [
-            _evaluation_metrics(record.place, labels, positions, match) | {"t_last_all": 100 * float(np.mean(record.all[-1]))}
+            _evaluation_metrics(record.place, labels, positions, match)
+            | {"t_last_all": 100 * float(np.mean(record.all[-1][_reported_index(record, stream)]))}
             for record in result.records
         ]
         mean = {key: float(np.mean([values[key] for values in per_seed])) for key in per_seed[0]}
@@ -557,8 +595,10 @@ def _display(table, last):
     return shown
 
 
-def markdown_section(table, memory, crossings, stream, last, unavailable=()):
-    """Table IV and memory against stream length as Markdown."""
+def markdown_section(table, memory, crossings, stream, last, unavailable=(), selection=None):
+    """Table IV, the validation selection and memory against stream length as Markdown."""
+    if selection is None:
+        selection = pd.DataFrame()
     if table.empty:
         return []
     geographic = stream.has_positions
@@ -569,12 +609,12 @@ def markdown_section(table, memory, crossings, stream, last, unavailable=()):
         "variants, the ACIL reference, the neural baselines) and the streaming baselines (kNN retrieval, nearest "
         "class mean, streaming LDA, RanPAC, the analytic place recognizer; reported here only, not in Tables I-III), "
         "each without alignment (`none`) and with each test session aligned (`session`). "
-        f"`All {last}`: class accuracy after the last task, mean over sessions (Table III's).",
+        f"`All {last}`: class accuracy after the last task, mean over the reported sessions. {_sessions_note(stream)}",
         "",
     ]
     if geographic:
         lines += [
-            f"Queries of all test sessions pooled. R@N: a query is a hit when one of its N best candidates lies within "
+            f"Queries of the reported sessions pooled. R@N: a query is a hit when one of its N best candidates lies within "
             f"{RADIUS:g} m (position units) of it; a classifier's candidates are its N most probable places at their "
             "place centroids (mean position of the place's training frames), kNN's the N nearest stored frames at "
             "their own positions. Errors: distance from the query to its top-1 answer (median, 90th percentile; "
@@ -604,6 +644,7 @@ def markdown_section(table, memory, crossings, stream, last, unavailable=()):
     ]
     for row, reason in unavailable:
         lines += [f"- {row}: not run ({reason}).", ""]
+    lines += _selection_lines(selection)
     if not memory.empty:
         wide = memory.pivot_table(index="frames", columns="run", values="state_mb", sort=False)
         wide.index = wide.index.astype(int).astype(str)  # frame counts, not floats
@@ -625,6 +666,56 @@ def markdown_section(table, memory, crossings, stream, last, unavailable=()):
                 "",
             ]
     return lines
+
+
+def _sessions_note(stream):
+    validation = validation_session(stream)
+    if validation is None:
+        return "With one test session there is no validation session: every rule keeps its defaults."
+    return (
+        f"Reported sessions: {', '.join(map(str, reported_sessions(stream)))}. Session {validation} is the "
+        "validation session, left out of every row: the analytic place recognizer's constants are chosen on it "
+        "(`select_place_recognizer`, below), so its numbers here differ from Table III's nine-session means."
+    )
+
+
+def selection_table(method_results):
+    """Every candidate a run's ``select`` scored on the validation session, one line per candidate and seed."""
+    records = []
+    for result in _place_results(method_results):
+        if result.test_time != "none":
+            continue
+        for seed, record in zip(result.seeds, result.records):
+            chosen = record.place.get("selection")
+            if chosen is None:
+                continue
+            results = chosen["results"]
+            best = chosen["best_params"]
+            for i in range(len(results["score"])):
+                line = {"method": result.row, "seed": seed, "session": chosen["session"]}
+                line |= {key: results[key][i].item() for key in results}
+                line["chosen"] = all(line[key] == best[key] for key in ("n_codes", "n_tables", "relative_reg"))
+                records.append(line)
+    return pd.DataFrame.from_records(records)
+
+
+def _selection_lines(selection):
+    if selection.empty:
+        return []
+    shown = selection.drop(columns=["method"]).copy()
+    for column in ("accuracy_none", "accuracy_session", "score"):
+        shown[column] = 100 * shown[column]
+    return [
+        "### The analytic place recognizer's constants, chosen on the validation session",
+        "",
+        "`sklearn_acil.select_place_recognizer`: each `n_codes x n_tables` learns the training rows once, each "
+        "`relative_reg` is scored on the validation session by the mean of its accuracy without alignment and with "
+        "the session aligned (%); the best is chosen (a tie: the first listed) and streamed as the table's "
+        "`Analytic place recognizer` (`recognizer_selection.csv`).",
+        "",
+        shown.to_markdown(index=False, floatfmt=".2f"),
+        "",
+    ]
 
 
 def _ranpac_note():
@@ -651,7 +742,11 @@ def write_place_reports(method_results, stream, out_dir, last, unavailable=()):
     memory = memory_table(method_results)
     crossings = memory_crossings(memory)
     written = {}
-    for name, frame in (("table4", table), ("memory_vs_stream", memory), ("memory_crossings", crossings)):
+    selection = selection_table(method_results)
+    frames = [("table4", table), ("memory_vs_stream", memory), ("memory_crossings", crossings)]
+    if not selection.empty:
+        frames.append(("recognizer_selection", selection))
+    for name, frame in frames:
         frame.round(4).to_csv(out / f"{name}.csv", index=False)
         written[name] = out / f"{name}.csv"
     written["table4_candidates"] = save_candidates(method_results, stream, out / "table4_candidates.npz")
@@ -669,11 +764,14 @@ def write_place_reports(method_results, stream, out_dir, last, unavailable=()):
             "state_measure": STATE_MEASURE,
             "rows": table.to_dict(orient="records"),
             "unavailable": [{"method": row, "reason": reason} for row, reason in unavailable],
+            "validation_session": validation_session(stream),
+            "reported_sessions": reported_sessions(stream),
+            "recognizer_selection": selection.to_dict(orient="records"),
         },
         "memory_vs_stream": {
             "rows": memory.to_dict(orient="records"),
             "crossings": crossings.to_dict(orient="records"),
         },
     }
-    lines = markdown_section(table, memory, crossings, stream, last, unavailable)
+    lines = markdown_section(table, memory, crossings, stream, last, unavailable, selection)
     return written, payload, lines

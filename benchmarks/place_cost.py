@@ -3,7 +3,9 @@
 The training frames of the default data (``make_lifelong_vpr(random_state=0)``,
 15,000 x 1,024; ``--quick``: the small preset) are streamed, in the protocol's task
 order, into the learners of Table IV that a user would weigh against each other:
-the analytic place recognizer (when ``sklearn_acil`` has it), the ACIL reference
+the analytic place recognizer (when ``sklearn_acil`` has it) with its default
+constants and with those Table IV chooses on the first test session
+(`registry.Method.select`; the choice is made before the stream, not timed), the ACIL reference
 (the paper's configuration: JL 384, one-hot) and kNN retrieval over the unprojected
 descriptors with sklearn's brute force and (when ``faiss-cpu`` is installed) faiss,
 each behind the ``SessionAligner`` it has in Table IV. At each stream length of
@@ -23,6 +25,7 @@ analytic state at several lengths cost more than the budget of ``python -m bench
 """
 
 import argparse
+import dataclasses
 import logging
 import sys
 import time
@@ -46,6 +49,15 @@ def _learners(stream, random_state=0):
     learners = {}
     recognizer = by_row["Analytic place recognizer"]
     learners["analytic place recognizer"] = (lambda: recognizer.build(context), recognizer.unavailable)
+
+    def chosen_on_validation():
+        # Table IV's row: the constants chosen on the first test session (not timed here).
+        selection = recognizer.select(stream, context)
+        selected = None if selection is None else dict(selection.best_params)
+        logger.info("validation choice: %s", selected)
+        return recognizer.build(dataclasses.replace(context, selected=selected))
+
+    learners["analytic place recognizer (validation choice)"] = (chosen_on_validation, recognizer.unavailable)
     reference = by_row[registry.REFERENCE_ROW]
     learners["ACIL (the paper's configuration)"] = (lambda: reference.build(context), None)
     knn = by_row["kNN retrieval k=1 (unprojected)"]

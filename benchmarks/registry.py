@@ -104,12 +104,16 @@ class BuildContext:
     projection_dim : int
         Target width of the JL projection (the paper's d = 384). Rows that are
         already at most this wide are not projected.
+    selected : dict or None
+        Build parameters the method's ``select`` chose on the validation session
+        (`Method.select`), None when it has none or chose nothing.
     """
 
     random_state: int = 0
     quick: bool = False
     n_features: int = 1024
     projection_dim: int = 384
+    selected: dict = None
 
     def projection(self):
         """A fresh unfitted ``GaussianRandomProjection``, or None if it would not compress."""
@@ -160,6 +164,11 @@ class Method:
     every_task : bool, default=True
         Evaluate after every task; False evaluates after the last task only
         (the ``"streaming"`` family, which only the place-recognition table reports).
+    select : callable or None, default=None
+        ``select(stream, context) -> Bunch or None``: hyper-parameters chosen on
+        the place-recognition table's validation session before the run
+        (`place.validation_session`); its ``best_params`` reach ``build`` as
+        ``context.selected``. Called once per run, outside the timed protocol.
     """
 
     rows: tuple
@@ -172,6 +181,7 @@ class Method:
     test_time: tuple = ()
     modules: tuple = ()
     every_task: bool = True
+    select: object = None
 
     @property
     def unavailable(self):
@@ -411,7 +421,25 @@ def _streaming_builder(class_name, params=(), project=True, seeded=False):
 def _recognizer_builder(context):
     import sklearn_acil
 
-    return sklearn_acil.make_place_recognizer(random_state=context.random_state)
+    params = context.selected or {"random_state": context.random_state}
+    return sklearn_acil.make_place_recognizer(**params)
+
+
+def _recognizer_selection(stream, context):
+    """`sklearn_acil.select_place_recognizer` on Table IV's validation session (None without one)."""
+    import sklearn_acil
+
+    from .place import validation_session
+
+    session = validation_session(stream)
+    if session is None:
+        return None
+    X_validation, y_validation = stream.tests[session]
+    selection = sklearn_acil.select_place_recognizer(
+        stream.X_train, stream.y_train, X_validation, y_validation, random_state=context.random_state
+    )
+    selection.session = session
+    return selection
 
 
 def _requires_recognizer():
@@ -474,6 +502,7 @@ def streaming_methods():
             requires=_requires_recognizer,
             test_time=PLACE_TEST_TIME_MODES,
             every_task=False,
+            select=_recognizer_selection,
         )
     )
     return methods

@@ -147,7 +147,9 @@ def _table3_rows(results):
     """
     ok = results.ok_rows
     aligned = {(m, d) for m, d, t in zip(ok.method, ok.da_mode, ok.test_time) if t != "none"}
-    keep = [(m, d) in aligned for m, d in zip(ok.method, ok.da_mode)]
+    # A boolean array: an empty list would select no column of an empty frame
+    # (a run of streaming methods only, which Tables I-III do not hold).
+    keep = np.array([(m, d) in aligned for m, d in zip(ok.method, ok.da_mode)], dtype=bool)
     return ok[keep].sort_values("position")
 
 

@@ -7,7 +7,7 @@ from ._analytic import AnalyticClassifier
 from ._doc_link import link_to_api_pages
 from ._open_set import OpenSetClassifier
 from ._pipeline import IncrementalPipeline, make_incremental_pipeline
-from ._place_recognizer import make_place_recognizer
+from ._place_recognizer import make_place_recognizer, select_place_recognizer
 from ._presets import (
     VARIANT_NAMES,
     ACILClassifier,
@@ -49,6 +49,7 @@ __all__ = [
     "center_rows",
     "make_incremental_pipeline",
     "make_place_recognizer",
+    "select_place_recognizer",
     "make_variant",
 ]
 

@@ -1,4 +1,4 @@
-"""make_place_recognizer: exact streaming, a label-free hyper-parameter rule, pickling mid-stream."""
+"""make_place_recognizer: exact streaming, a label-free hyper-parameter rule, pickling mid-stream; select_place_recognizer."""
 
 import pickle
 
@@ -10,6 +10,7 @@ from sklearn_acil import (
     IncrementalPipeline,
     SessionAligner,
     make_place_recognizer,
+    select_place_recognizer,
 )
 from sklearn_acil.datasets import make_lifelong_vpr
 
@@ -146,3 +147,73 @@ def test_user_guide_blocks_run_alone():
     assert blocks
     for block in blocks:
         exec(compile(block, str(page), "exec"), {})
+
+
+SMALL_GRID = {"codes_and_tables": ((8, 1), (4, 2)), "relative_reg": (1.0, 16.0)}
+
+
+def test_selection_scores_are_the_streamed_recognizers_accuracies(stream):
+    X, y, tasks, tests = stream
+    name, (X_val, y_val) = next(iter(tests.items()))
+    selection = select_place_recognizer(X, y, X_val, y_val, **SMALL_GRID)
+    results = selection.results
+    assert list(zip(results["n_codes"], results["n_tables"], results["relative_reg"])) == [
+        (8, 1, 1.0), (8, 1, 16.0), (4, 2, 1.0), (4, 2, 16.0)
+    ]
+    for i in range(4):
+        # built with the candidate's constants and streamed over the tasks, not fitted once
+        recognizer = make_place_recognizer(
+            n_codes=int(results["n_codes"][i]), n_tables=int(results["n_tables"][i]),
+            relative_reg=float(results["relative_reg"][i]), random_state=0,
+        )
+        _learn(recognizer, X, y, tasks, np.unique(y))
+        assert results["accuracy_none"][i] == np.mean(recognizer[1:].predict(X_val) == y_val)
+        assert results["accuracy_session"][i] == np.mean(recognizer.predict(X_val) == y_val)
+    np.testing.assert_array_equal(results["score"], (results["accuracy_none"] + results["accuracy_session"]) / 2)
+    best = int(np.argmax(results["score"]))
+    assert selection.best_params == {
+        "n_codes": int(results["n_codes"][best]), "n_tables": int(results["n_tables"][best]),
+        "relative_reg": float(results["relative_reg"][best]), "random_state": 0,
+    }
+    assert make_place_recognizer(**selection.best_params)[-1].n_codes == selection.best_params["n_codes"]
+
+
+def test_selection_depends_on_the_validation_labels_only(stream):
+    X, y, _, tests = stream
+    (_, (X_val, y_val)), (_, (X_other, y_other)) = list(tests.items())[:2]
+    first = select_place_recognizer(X, y, X_val, y_val, **SMALL_GRID)
+    again = select_place_recognizer(X, y, X_val, y_val, **SMALL_GRID)
+    assert first.best_params == again.best_params
+    for key in first.results:
+        np.testing.assert_array_equal(first.results[key], again.results[key])
+    # another validation session can change the scores: the rule reads the session it is given
+    other = select_place_recognizer(X, y, X_other, y_other, **SMALL_GRID)
+    assert not np.array_equal(first.results["score"], other.results["score"])
+
+
+def test_selection_ties_go_to_the_first_candidate(stream):
+    X, y, _, tests = stream
+    X_val, _ = next(iter(tests.values()))
+    # labels no candidate predicts: every score is 0, the first candidate wins
+    selection = select_place_recognizer(X, y, X_val, np.full(len(X_val), -1), **SMALL_GRID)
+    assert np.all(selection.results["score"] == 0)
+    assert selection.best_params == {"n_codes": 8, "n_tables": 1, "relative_reg": 1.0, "random_state": 0}
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"X_validation": np.zeros((20, 3))}, "features"),
+        ({"y_validation": np.zeros(3)}, "one label per validation row"),
+        ({"codes_and_tables": ()}, "at least one"),
+        ({"relative_reg": ()}, "at least one"),
+    ],
+)
+def test_selection_refuses_bad_input(stream, change, message):
+    X, y, _, tests = stream
+    X_val, y_val = next(iter(tests.values()))
+    arguments = {"X_validation": X_val, "y_validation": y_val} | change
+    with pytest.raises(ValueError, match=message):
+        select_place_recognizer(X, y, arguments["X_validation"], arguments["y_validation"],
+                                codes_and_tables=change.get("codes_and_tables", ((8, 1),)),
+                                relative_reg=change.get("relative_reg", (16.0,)))

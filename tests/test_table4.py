@@ -1,6 +1,7 @@
 """Table IV (place recognition) of ``python -m benchmarks``: written, recomputable, and kept out of Tables I-III."""
 
 import json
+from dataclasses import replace
 import pickle
 
 import numpy as np
@@ -157,7 +158,7 @@ def test_has_match_counts_centroids_and_frames():
     bunch = make_lifelong_vpr(preset="small", random_state=0)
     stream = stream_from_bunch(bunch)
     match = place.has_match(stream, radius=25.0)
-    queries = np.concatenate([stream.test_positions[s] for s in stream.sessions])
+    queries = np.concatenate([stream.test_positions[s] for s in place.reported_sessions(stream)])
     frame_distance = np.linalg.norm(queries[:, None, :] - stream.train_positions[None], axis=2).min(axis=1)
     assert np.all(match[frame_distance <= 25.0])
     assert not place.has_match(stream, radius=0.0).any()  # no query stands exactly on a frame or centroid
@@ -205,3 +206,81 @@ def test_place_cost_command_quick(tmp_path):
     assert list(acil.frames) == [128, 128 + 2048 + 32] and (acil.rows_per_s_B32 > 0).all() and (acil.state_mb > 0).all()
     knn = table[table.learner == "kNN sklearn brute (unprojected)"]
     assert (knn.state_mb.diff().dropna() > 0).all()
+
+
+def test_table4_leaves_the_validation_session_out_of_every_row(quick_run):
+    _, out = quick_run
+    stream = stream_from_bunch(make_lifelong_vpr(preset="small", random_state=0))
+    validation = place.validation_session(stream)
+    assert validation == stream.sessions[0]
+    assert place.reported_sessions(stream) == stream.sessions[1:]
+    payload = json.loads((out / "results.json").read_text())["table4"]
+    assert str(payload["validation_session"]) == str(validation)
+    with np.load(out / "table4_candidates.npz") as saved:
+        assert 0 not in set(saved["query_session"].tolist())
+        assert saved["query_labels"].size == sum(stream.tests[s][1].size for s in stream.sessions[1:])
+    # the class accuracy of a Table I row is its sessions' mean after the last task, the first left out
+    sessions = pd.read_csv(out / "sessions.csv")
+    slam = sessions[(sessions.method == "SLAM (Full, Proposed)") & (sessions.test_time == "none")
+                    & (sessions.da_mode == "No DA") & (sessions.metric == "All")]
+    last = [c for c in sessions.columns if c.startswith("T")][-1]
+    reported = slam[slam.session.astype(str) != str(validation)]
+    assert len(reported) == len(stream.sessions) - 1
+    table = pd.read_csv(out / "table4.csv").set_index(["method", "test_time"])
+    assert table.loc[("SLAM (Full, Proposed)", "none"), "t_last_all"] == pytest.approx(reported[last].mean(), abs=1e-3)
+
+
+def test_the_recognizer_row_is_the_validation_choice(quick_run):
+    _, out = quick_run
+    selection = pd.read_csv(out / "recognizer_selection.csv")
+    assert len(selection) == 9 and selection.chosen.sum() == 1
+    chosen = selection[selection.chosen].iloc[0]
+    assert chosen.score == selection.score.max()
+    assert chosen.name == selection.index[selection.score == selection.score.max()][0]  # the first of ties
+    np.testing.assert_allclose(selection.score, (selection.accuracy_none + selection.accuracy_session) / 2, atol=1e-4)
+    assert "chosen on the validation session" in (out / "report.md").read_text()
+
+
+def test_recognizer_selection_reads_no_reported_session_label():
+    stream = stream_from_bunch(make_lifelong_vpr(preset="small", random_state=0))
+    context = registry.BuildContext(random_state=0, n_features=stream.X_train.shape[1])
+    first = registry._recognizer_selection(stream, context)
+    rng = np.random.default_rng(1)
+    poisoned = dict(stream.tests)
+    for session in place.reported_sessions(stream):
+        X, y = stream.tests[session]
+        poisoned[session] = (X, rng.permutation(y) + 1000)
+    again = registry._recognizer_selection(replace(stream, tests=poisoned), context)
+    assert first.session == again.session == stream.sessions[0]
+    assert first.best_params == again.best_params
+    for key, values in first.results.items():
+        np.testing.assert_array_equal(values, again.results[key])
+    # the validation session's labels are what it reads: poisoning them changes the scores
+    X, y = stream.tests[first.session]
+    poisoned[first.session] = (X, rng.permutation(y))
+    read = registry._recognizer_selection(replace(stream, tests=poisoned), context)
+    assert not np.array_equal(read.results["score"], first.results["score"])
+    # the builder takes the choice
+    built = registry._recognizer_builder(replace(context, selected=first.best_params))
+    assert built[-1].n_codes == first.best_params["n_codes"]
+    assert built[-1].relative_reg == first.best_params["relative_reg"]
+
+
+def test_a_single_test_session_has_no_validation_session():
+    stream = stream_from_bunch(make_lifelong_vpr(preset="small", random_state=0))
+    only = stream.sessions[2]
+    single = replace(stream, tests={only: stream.tests[only]},
+                     test_positions={only: stream.test_positions[only]})
+    assert place.validation_session(single) is None
+    assert place.reported_sessions(single) == [only]
+    context = registry.BuildContext(random_state=0, n_features=stream.X_train.shape[1])
+    assert registry._recognizer_selection(single, context) is None
+    labels, _, sessions = place._queries(single)
+    assert labels.size == single.tests[only][1].size and set(sessions.tolist()) == {0}
+
+
+def test_a_run_of_streaming_methods_only_writes_table4(tmp_path):
+    # Tables I-III hold none of its rows: they are empty, not an error.
+    out = tmp_path / "streaming"
+    assert main([*QUICK, "--methods", "knn, ncm", "--out", str(out)]) == 0
+    assert set(pd.read_csv(out / "table4.csv").method) == {"kNN retrieval k=1", "kNN retrieval k=10", "Nearest class mean"}

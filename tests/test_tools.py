@@ -17,6 +17,7 @@ TOOLS = {
     "aligners_array_api_speed": "torch",
     "streaming_baselines_speed": None,
     "recognizer_capacity": None,
+    "recognizer_streams": None,
 }
 
 

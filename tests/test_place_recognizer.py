@@ -44,16 +44,22 @@ def test_first_step_is_the_session_aligner():
     assert isinstance(recognizer[-1], HashedSubclassClassifier)
 
 
-def test_streamed_over_uneven_calls_equals_one_call(stream):
+# The defaults, and the candidates of select_place_recognizer with more tables
+# (Table IV's choice on the default data is 32 x 4 at relative_reg 64).
+CONFIGURATIONS = [{}, {"n_codes": 32, "n_tables": 4, "relative_reg": 64.0}, {"n_codes": 16, "n_tables": 8, "relative_reg": 4.0}]
+
+
+@pytest.mark.parametrize("params", CONFIGURATIONS, ids=["default", "32x4", "16x8"])
+def test_streamed_over_uneven_calls_equals_one_call(stream, params):
     X, y, _, tests = stream
     classes = np.unique(y)
     order = np.random.default_rng(0).permutation(len(y))
     bounds = [0, 1, 7, 130, 131, 600, len(y)]
-    streamed = make_place_recognizer()
+    streamed = make_place_recognizer(**params)
     for start, stop in zip(bounds[:-1], bounds[1:]):
         rows = order[start:stop]
         streamed.partial_fit(X[rows], y[rows], classes=classes)
-    joint = make_place_recognizer().partial_fit(X, y, classes=classes)
+    joint = make_place_recognizer(**params).partial_fit(X, y, classes=classes)
     assert streamed[-1].reg_ == pytest.approx(joint[-1].reg_, rel=1e-15)
     for X_test, _ in tests.values():
         # Aligned (the whole pipeline) and without alignment (the aligner bypassed).
@@ -106,10 +112,11 @@ def test_rule_is_deterministic_and_reads_no_test_label(stream):
     assert first["reg"] == pytest.approx(16.0 * n_tables * len(y) / X.shape[1], rel=1e-15)
 
 
-def test_pickled_mid_stream_goes_on_as_the_original(stream):
+@pytest.mark.parametrize("params", CONFIGURATIONS[:2], ids=["default", "32x4"])
+def test_pickled_mid_stream_goes_on_as_the_original(stream, params):
     X, y, tasks, tests = stream
     classes = np.unique(y)
-    original = _learn(make_place_recognizer(), X, y, tasks[:2], classes)
+    original = _learn(make_place_recognizer(**params), X, y, tasks[:2], classes)
     restored = pickle.loads(pickle.dumps(original))
     _learn(original, X, y, tasks[2:], classes)
     _learn(restored, X, y, tasks[2:], classes)

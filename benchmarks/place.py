@@ -675,7 +675,7 @@ def _sessions_note(stream):
     return (
         f"Reported sessions: {', '.join(map(str, reported_sessions(stream)))}. Session {validation} is the "
         "validation session, left out of every row: the analytic place recognizer's constants are chosen on it "
-        "(`select_place_recognizer`, below), so its numbers here differ from Table III's nine-session means."
+        "(`select_place_recognizer`, below), so the class accuracies here differ from Table III's means over every session."
     )
 
 

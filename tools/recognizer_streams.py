@@ -75,7 +75,8 @@ def _summary(name, table, selection):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--streams", nargs="+", choices=tuple(STREAMS), default=list(STREAMS))
+    parser.add_argument("--streams", nargs="+", choices=tuple(STREAMS), default=[name for name in STREAMS if name != "default"],
+                        help="streams to run (default: all but 'default', whose numbers are Table IV's)")
     parser.add_argument("--out", default="results_streams", help="folder of streams.csv (default: results_streams)")
     args = parser.parse_args(argv)
     out = Path(args.out)

@@ -1,5 +1,6 @@
 """Retrieval: every training frame is kept, a query takes the labels of its nearest frames."""
 
+import threading
 from numbers import Integral
 
 import numpy as np
@@ -49,17 +50,39 @@ class _SklearnIndex:
         return self.fitted.kneighbors(X, n_neighbors)
 
 
+class _FaissIndex:
+    """faiss's flat index over the first frames of the store, brought up to date at each query.
+
+    ``partial_fit`` never touches it: a query adds the frames stored since the last
+    one (``n_indexed`` on), so a call that fails leaves the index as it was, and the
+    estimator can be restored from its attribute dict alone (``_rebinds_state``).
+    """
+
+    def __init__(self, n_features, metric):
+        import faiss  # optional: only the faiss backend needs it
+
+        self.metric = metric
+        self.index = faiss.IndexFlatIP(n_features) if metric == "cosine" else faiss.IndexFlatL2(n_features)
+        self.n_indexed = 0
+        self.lock = threading.Lock()  # queries from several threads add each frame once
+
+    def kneighbors(self, frames, X, n_neighbors):
+        """``(similarities or squared distances, indices)`` of ``X`` among all of ``frames``."""
+        with self.lock:
+            if self.n_indexed > frames.shape[0]:  # a store rolled back past frames a query had indexed
+                self.index.reset()
+                self.n_indexed = 0
+            if self.n_indexed < frames.shape[0]:
+                _faiss_add(self.index, frames[self.n_indexed :], self.metric)
+                self.n_indexed = frames.shape[0]
+            return self.index.search(_faiss_rows(X, self.metric), n_neighbors)
+
+
 def _build_index(frames, metric, backend):
     """A nearest-neighbour index over ``frames`` (a view of the stored rows)."""
     if backend == "sklearn":
         return _SklearnIndex(frames, metric)
-    import faiss  # optional: only the faiss backend needs it
-
-    index = faiss.IndexFlatIP(frames.shape[1]) if metric == "cosine" else faiss.IndexFlatL2(
-        frames.shape[1]
-    )
-    _faiss_add(index, frames, metric)
-    return index
+    return _FaissIndex(frames.shape[1], metric)
 
 
 def _faiss_rows(X, metric):
@@ -96,7 +119,8 @@ class KNNRetrieval(StreamingClassifier):
         (``IndexFlatIP`` on L2-normalized rows for cosine, ``IndexFlatL2`` for
         Euclidean), in float32; it needs the optional ``faiss-cpu`` package and gives
         the same neighbours up to float32 rounding of near-equal distances. The faiss
-        index grows with each call instead of being rebuilt.
+        index is never rebuilt: it takes the frames stored since the last query at
+        the next one.
 
     Notes
     -----
@@ -151,6 +175,11 @@ class KNNRetrieval(StreamingClassifier):
     # float32 descriptors are stored as float32: half the memory of float64 copies.
     _dtypes = [np.float64, np.float32]
 
+    # Read by IncrementalPipeline and rollback_on_error: a call writes only to free
+    # rows of the buffers or to new objects, so a failed call is undone by the
+    # attribute dict, without a deep copy of the store (O(frames) per call).
+    _rebinds_state = True
+
     def _update(self, X, codes, position, n_classes):
         first_call = not hasattr(self, "n_samples_fit_")
         n_stored = 0 if first_call else self.n_samples_fit_
@@ -158,12 +187,14 @@ class KNNRetrieval(StreamingClassifier):
         if not first_call and not np.array_equal(position, np.arange(position.size)):
             # A new label sorted before known ones: the stored codes move with it.
             frame_codes = position[frame_codes[:n_stored]]
+        # The new rows go to the free part of the buffers (or to grown copies): the
+        # stored frames and the index are not changed, so restoring the attribute
+        # dict undoes a failed call (_rebinds_state).
         frames = _appended(None if first_call else self._frames, n_stored, X)
         frame_codes = _appended(frame_codes, n_stored, codes)
         n_total = n_stored + X.shape[0]
         if self.backend == "faiss" and not first_call:
-            index = self._index
-            _faiss_add(index, X, self.metric)
+            index = self._index  # it takes the new frames at the next query
         else:
             index = _build_index(frames[:n_total], self.metric, self.backend)
         return {
@@ -220,7 +251,7 @@ class KNNRetrieval(StreamingClassifier):
         if self.backend == "sklearn":
             distances, indices = self._index.kneighbors(X, n_neighbors)
         else:
-            similarities, indices = self._index.search(_faiss_rows(X, self.metric), n_neighbors)
+            similarities, indices = self._index.kneighbors(self._frames[: self.n_samples_fit_], X, n_neighbors)
             similarities = similarities.astype(np.float64)
             distances = (
                 1.0 - similarities

@@ -257,3 +257,61 @@ def test_a_small_call_of_many_places_draws_no_regression_hint(name):
         getattr(baselines, name)().partial_fit(X, y, classes=np.arange(40)).partial_fit(X[:5], y[:5])
     with pytest.raises(ValueError, match="Unknown label type"):
         getattr(baselines, name)().partial_fit(X[:3], np.array([0.5, 1.5, 2.25]))
+
+
+@pytest.mark.parametrize("backend", ["sklearn", "faiss"])
+def test_a_failed_pipeline_call_is_undone_without_copying_the_store(backend, monkeypatch):
+    if backend == "faiss":
+        pytest.importorskip("faiss")
+    import copy
+
+    from sklearn_acil import SessionAligner, make_incremental_pipeline
+
+    X, y, X_test = _stream()
+    pipeline = make_incremental_pipeline(SessionAligner(), KNNRetrieval(n_neighbors=3, backend=backend))
+    pipeline.partial_fit(X[:40], y[:40])
+    knn = pipeline[-1]
+    before = knn.kneighbors(X_test, 5)
+    frames, index, n_stored = knn._frames, knn._index, knn.n_samples_fit_
+
+    deep_copies = []
+    real_deepcopy = copy.deepcopy
+
+    def counting_deepcopy(obj, *args, **kwargs):
+        deep_copies.append(type(obj).__name__)
+        return real_deepcopy(obj, *args, **kwargs)
+
+    monkeypatch.setattr(copy, "deepcopy", counting_deepcopy)
+    # a failure after the call's rows are written into the frames' buffer: at the labels'
+    real_appended = baselines.retrieval._appended
+
+    def failing_appended(buffer, n_used, rows):
+        grown = real_appended(buffer, n_used, rows)
+        if rows.ndim == 1:  # the labels, written after the frames
+            raise RuntimeError("injected failure")
+        return grown
+
+    monkeypatch.setattr(baselines.retrieval, "_appended", failing_appended)
+    with pytest.raises(RuntimeError, match="injected"):
+        pipeline.partial_fit(X[40:], y[40:])
+    monkeypatch.undo()
+    assert "KNNRetrieval" not in deep_copies  # the store is restored by its attribute dict
+    assert knn._frames is frames and knn._index is index and knn.n_samples_fit_ == n_stored
+    for got, want in zip(knn.kneighbors(X_test, 5), before):
+        assert_array_equal(got, want)
+    # and it goes on as if the failed call had never been made
+    pipeline.partial_fit(X[40:], y[40:])
+    fresh = KNNRetrieval(n_neighbors=3, backend=backend).fit(X, y)
+    assert_array_equal(knn.kneighbors(X_test, 5)[1], fresh.kneighbors(X_test, 5)[1])
+
+
+def test_faiss_index_takes_new_frames_at_the_next_query():
+    pytest.importorskip("faiss")
+    X, y, X_test = _stream()
+    knn = KNNRetrieval(backend="faiss").partial_fit(X[:30], y[:30])
+    knn.predict(X_test)
+    assert knn._index.n_indexed == 30
+    knn.partial_fit(X[30:], y[30:])
+    assert knn._index.n_indexed == 30  # partial_fit leaves the index alone
+    knn.predict(X_test)
+    assert knn._index.n_indexed == knn._index.index.ntotal == X.shape[0]

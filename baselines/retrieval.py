@@ -73,7 +73,7 @@ class _FaissIndex:
                 self.index.reset()
                 self.n_indexed = 0
             if self.n_indexed < frames.shape[0]:
-                _faiss_add(self.index, frames[self.n_indexed :], self.metric)
+                self.index.add(_faiss_rows(frames[self.n_indexed :], self.metric))
                 self.n_indexed = frames.shape[0]
             return self.index.search(_faiss_rows(X, self.metric), n_neighbors)
 
@@ -89,10 +89,6 @@ def _faiss_rows(X, metric):
     # Inner products of L2-normalized rows are cosine similarities; faiss works in float32.
     rows = normalize(X) if metric == "cosine" else X
     return np.ascontiguousarray(rows, dtype=np.float32)
-
-
-def _faiss_add(index, rows, metric):
-    index.add(_faiss_rows(rows, metric))
 
 
 class KNNRetrieval(StreamingClassifier):

@@ -231,10 +231,7 @@ def evaluate_run(estimator, method, rows, stream, records, sizes, selection=None
     """Attach the Table IV evaluations, the state sizes and the run's validation selection
     (`registry.Method.select`, or None) to a run's records (in place)."""
     memory = state_bytes(estimator)
-    chosen = None
-    if selection is not None:
-        chosen = {"session": selection.session, "best_params": dict(selection.best_params),
-                  "results": {key: np.asarray(value) for key, value in selection.results.items()}}
+    chosen = None if selection is None else dict(selection)  # session, best_params, results
     for row in rows:
         for mode in PLACE_TEST_TIME_MODES:
             record = records[row, mode]
@@ -597,8 +594,6 @@ def _display(table, last):
 
 def markdown_section(table, memory, crossings, stream, last, unavailable=(), selection=None):
     """Table IV, the validation selection and memory against stream length as Markdown."""
-    if selection is None:
-        selection = pd.DataFrame()
     if table.empty:
         return []
     geographic = stream.has_positions
@@ -700,7 +695,7 @@ def selection_table(method_results):
 
 
 def _selection_lines(selection):
-    if selection.empty:
+    if selection is None or selection.empty:
         return []
     shown = selection.drop(columns=["method"]).copy()
     for column in ("accuracy_none", "accuracy_session", "score"):

@@ -1,8 +1,6 @@
 """The recommended analytic place recognizer: a pipeline of the project's parts and sklearn's,
 and the rule that chooses its constants on one validation session."""
 
-from itertools import product
-
 import numpy as np
 from sklearn.preprocessing import FunctionTransformer
 from sklearn.utils import Bunch
@@ -200,8 +198,7 @@ def select_place_recognizer(
             f"y_validation must have one label per validation row ({X_validation.shape[0]}), "
             f"got shape {y_validation.shape}."
         )
-    candidates = list(product(codes_and_tables, relative_reg))
-    if not candidates:
+    if not len(codes_and_tables) or not len(relative_reg):
         raise ValueError("select_place_recognizer needs at least one (n_codes, n_tables) and one relative_reg.")
     results = {key: [] for key in ("n_codes", "n_tables", "relative_reg", "accuracy_none", "accuracy_session")}
     classes = np.unique(y)
